@@ -1,0 +1,30 @@
+# eye-orbit: `make demo`, `make test`, `make bench`. Each first runs scripts/setup.sh,
+# which is idempotent (about 1 s when nothing changed).
+SHELL := /bin/bash
+VENV  := .venv
+PY    := $(VENV)/bin/python
+ARGS  ?=
+
+.PHONY: setup demo test bench clean distclean
+
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	$(VENV)/bin/eye-orbit demo $(ARGS)
+
+test: setup
+	$(PY) -m pytest -q test $(ARGS)
+
+bench: setup
+	@set -e; shopt -s nullglob; found=0; \
+	for b in benchmarks/*.py; do found=1; echo "=== $$b"; $(PY) "$$b" $(ARGS); done; \
+	[ $$found = 1 ] || echo "no benchmarks/*.py yet"
+
+# Build products only; the venv stays (distclean removes it too).
+clean:
+	rm -rf build install log *.egg-info .pytest_cache
+	find . -path ./.venv -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

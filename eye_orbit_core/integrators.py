@@ -1,0 +1,222 @@
+"""Static and implicit dynamic solution: Newton with line search, load stepping,
+generalized-alpha with automatic step cutting.
+
+Generalized-alpha is the Lie-group form of Arnold & Bruls (2007, Multibody
+Syst Dyn 18:185): equilibrium is enforced at t_{n+1} and the alphas act on a
+pseudo-acceleration a, so vector DOFs and rigid-body rotations (R_{n+1} =
+R_n exp(h Dq)) use the same update. Parameters follow Chung & Hulbert (1993)
+from the spectral radius at infinite frequency rho_inf: 1 gives the energy
+conserving trapezoidal rule, smaller values damp only the high frequencies.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from .linear import SymmetricSolver
+
+
+class ConvergenceError(RuntimeError):
+    """Newton did not converge (after every allowed step cut)."""
+
+
+@dataclass
+class NewtonSettings:
+    rtol: float = 1e-8          # residual tolerance, relative to the force scale of the step
+    atol: float = 1e-14         # absolute residual floor (N)
+    increment_tol: float = 1e-8  # last correction relative to the step's largest DOF change
+    max_iterations: int = 25
+    line_search: bool = True
+    min_step: float = 1.0 / 64
+
+
+@dataclass
+class NewtonStats:
+    iterations: int = 0
+    residuals: list = field(default_factory=list)
+    increments: list = field(default_factory=list)
+    line_search_cuts: int = 0
+
+
+def newton(problem, state, evaluate, build, solver, settings):
+    """Solve r(state) = 0. evaluate(state) -> (r, tangent data, info);
+    build(state, dd) -> trial state for the correction dd.
+
+    Returns (state, stats); raises ConvergenceError.
+    """
+    r, data, info = evaluate(state)
+    stats = NewtonStats()
+    rn = np.linalg.norm(r)
+    scale = max(rn, np.linalg.norm(info["node_forces"]), 1e-300)
+    stats.residuals.append(rn)
+    total = np.zeros_like(r)
+    floor = 1e-6 * problem.length_scale
+    if rn <= settings.atol + settings.rtol * max(np.linalg.norm(info["node_forces"]), 1e-300):
+        return state, stats
+    for it in range(1, settings.max_iterations + 1):
+        if not np.isfinite(rn):
+            raise ConvergenceError("residual is not finite (an element inverted?)")
+        dd = -solver.solve(problem.matrix(data), r)
+        if not np.all(np.isfinite(dd)):
+            raise ConvergenceError("linear solve gave a non-finite correction")
+        alpha = 1.0
+        while True:
+            trial = build(state, alpha * dd)
+            r_t, data_t, info_t = evaluate(trial)
+            rn_t = np.linalg.norm(r_t)
+            if np.isfinite(rn_t) and (not settings.line_search or rn_t <= (1 - 1e-4 * alpha) * rn
+                                      or alpha <= settings.min_step):
+                break
+            if alpha <= settings.min_step:
+                raise ConvergenceError("line search found no finite residual (an element inverted?)")
+            alpha *= 0.5
+            stats.line_search_cuts += 1
+        state, r, data, rn = trial, r_t, data_t, rn_t
+        total += alpha * dd
+        inc = np.max(np.abs(alpha * dd)) if len(dd) else 0.0
+        stats.iterations = it
+        stats.residuals.append(rn)
+        stats.increments.append(inc)
+        if np.isfinite(rn) and rn <= settings.atol + settings.rtol * scale and \
+                inc <= settings.increment_tol * max(np.max(np.abs(total)), floor):
+            return state, stats
+    raise ConvergenceError(f"Newton did not converge in {settings.max_iterations} iterations "
+                           f"(residual {rn:.3e}, tolerance {settings.atol + settings.rtol * scale:.3e})")
+
+
+class StaticSolver:
+    """Quasi-static equilibrium along a pseudo-time path, with load stepping and step cuts.
+
+    Loads, prescribed displacements and activations are functions of time; the
+    solver walks from state.t to t_end in `steps` increments, halving an
+    increment whose Newton solve fails (at most `max_cuts` times in a row).
+    """
+
+    def __init__(self, problem, settings=None, max_cuts=6):
+        self.problem = problem.finalize()
+        self.settings = settings or NewtonSettings()
+        self.solver = SymmetricSolver()
+        self.max_cuts = max_cuts
+        self.history = []
+        self.cuts_total = 0
+
+    def solve(self, state, t_end=None, steps=1):
+        t_end = state.t if t_end is None else t_end
+        state = state.copy()
+        t0 = state.t
+        dt = dt_nominal = (t_end - t0) / steps
+        t, cuts = t0, 0
+        with threadpool_limits(1):
+            while True:
+                t_next = t_end if (dt == 0 or t + dt >= t_end - 1e-12 * abs(dt)) else t + dt
+                trial = state.copy()
+                trial.t = t_next
+                self._predict(trial, t_next)
+                try:
+                    state, stats = newton(self.problem, trial, self._evaluate, self._build, self.solver,
+                                          self.settings)
+                except ConvergenceError:
+                    cuts += 1
+                    if cuts > self.max_cuts or dt == 0:
+                        raise
+                    dt *= 0.5
+                    continue
+                self.history.append((t_next, stats))
+                self.cuts_total += cuts
+                t, cuts = t_next, 0
+                dt = min(2.0 * dt, dt_nominal) if dt_nominal > 0 else dt
+                if t_next >= t_end or dt == 0:
+                    return state
+
+    def _evaluate(self, state):
+        return self.problem.evaluate(state, dynamic=False)
+
+    def _predict(self, trial, t):
+        """Move the prescribed components to their values at t, and the free DOFs by the
+        linear response to that move (K_ff dd = -K_fc du_c). Without it, a jump of the
+        prescribed values alone can land a stiff near-incompressible material far on the
+        flat side of its volumetric penalty."""
+        du = self.problem.dirichlet_increment(trial, t)
+        if np.any(du):
+            rhs = self.problem.tangent_times(trial, du)
+            dd = -self.solver.solve(self.problem.matrix(self.problem.evaluate(trial, dynamic=False)[1]), rhs)
+            self.problem.apply_dirichlet(trial, t)
+            for _ in range(20):  # keep the prediction where the residual is finite
+                test = trial.copy()
+                self.problem.displace(test, dd)
+                if np.all(np.isfinite(self.problem.evaluate(test, dynamic=False, want_K=False)[0])):
+                    trial.u[:], trial.bodies[:] = test.u, test.bodies
+                    break
+                dd = 0.5 * dd
+        self.problem.apply_dirichlet(trial, t)
+
+    def _build(self, state, dd):
+        s = state.copy()
+        self.problem.displace(s, dd)
+        return s
+
+
+class GeneralizedAlpha:
+    """Implicit dynamics M v' + C v + f_int(q) = f_ext(t), second order, tunable dissipation."""
+
+    def __init__(self, problem, rho_inf=0.8, settings=None, max_cuts=4):
+        if not 0.0 <= rho_inf <= 1.0:
+            raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf}")
+        self.problem = problem.finalize()
+        self.settings = settings or NewtonSettings()
+        self.solver = SymmetricSolver()
+        self.max_cuts = max_cuts
+        r = rho_inf
+        self.alpha_m = (2 * r - 1) / (r + 1)
+        self.alpha_f = r / (r + 1)
+        self.gamma = 0.5 + self.alpha_f - self.alpha_m
+        self.beta = 0.25 * (self.gamma + 0.5) ** 2
+        self.last_stats = []
+
+    def advance(self, state, h):
+        """One step of size h; on Newton failure, the step is done as two half steps
+        (recursively, at most max_cuts levels). Returns the new state."""
+        self.last_stats = []
+        with threadpool_limits(1):
+            return self._advance(state, h, 0)
+
+    def _advance(self, state, h, depth):
+        try:
+            new, stats = self._step(state, h)
+            self.last_stats.append((h, stats))
+            return new
+        except ConvergenceError:
+            if depth >= self.max_cuts:
+                raise
+            mid = self._advance(state, 0.5 * h, depth + 1)
+            return self._advance(mid, 0.5 * h, depth + 1)
+
+    def _step(self, base, h):
+        am, af, g, b = self.alpha_m, self.alpha_f, self.gamma, self.beta
+        vn, an, vdn = base.v, base.a, base.vdot
+        a_pred = (vdn - am * an) / (1 - am)
+        dq0 = vn + h * (0.5 - b) * an + h * b * a_pred
+        coeffs = ((1 - am) / ((1 - af) * b * h * h), g / (b * h))
+        t1 = base.t + h
+
+        def build(state, dd):
+            dq = state._dq + dd / h if dd is not None else state._dq
+            s = base.copy()
+            s.t = t1
+            self.problem.displace(s, h * dq)
+            self.problem.apply_dirichlet(s, t1)
+            a1 = (dq - vn - (0.5 - b) * h * an) / (b * h)
+            s.a = a1
+            s.v = vn + h * (1 - g) * an + h * g * a1
+            s.vdot = ((1 - am) * a1 + am * an - af * vdn) / (1 - af)
+            s._dq = dq
+            return s
+
+        def evaluate(state):
+            return self.problem.evaluate(state, *coeffs, dynamic=True)
+
+        seed = base.copy()
+        seed._dq = dq0
+        new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings)
+        del new._dq
+        return new, stats

@@ -1,0 +1,102 @@
+"""Material laws, each defined by its strain energy (kernels in ``material_kernels``).
+
+A material is a small frozen description: a kernel code, a parameter vector,
+its density, how its volumetric part is integrated ("element" or "nodal",
+the averaged-nodal-volume tetrahedron of Bonet & Burton 1998), and an optional
+Kelvin-Voigt viscosity. The FE assembly and the user tools (material curves,
+fits) call the same kernels.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import material_kernels as mk
+
+VOLUMETRIC_MODES = ("element", "nodal")
+
+# The constants printed in the seed paper (Karami & Eghtesad, after Ehret et al. 2011).
+MUSCLE_PARAMETER_SETS = {
+    "seed": {"mu": 17.92, "alpha": 15.0, "beta": 1.0, "w0": 0.7866},
+}
+
+
+@dataclass(frozen=True)
+class Material:
+    code: int
+    params: tuple
+    density: float = 1000.0
+    volumetric: str = "element"
+    viscosity: float = 0.0  # Pa s, Kelvin-Voigt on the Green-Lagrange strain rate
+    name: str = ""
+
+    def __post_init__(self):
+        if self.volumetric not in VOLUMETRIC_MODES:
+            raise ValueError(f"volumetric must be one of {VOLUMETRIC_MODES}, got {self.volumetric!r}")
+        if not self.density > 0:
+            raise ValueError(f"density must be > 0 kg/m^3, got {self.density}")
+        if self.viscosity < 0:
+            raise ValueError(f"viscosity must be >= 0 Pa s, got {self.viscosity}")
+
+    @property
+    def param_vector(self):
+        p = np.zeros(8)
+        p[: len(self.params)] = self.params
+        return p
+
+    @property
+    def has_fibres(self):
+        return self.code == mk.MUSCLE
+
+    def evaluate(self, F, fibre=(1.0, 0.0, 0.0), activation=0.0, tangent=True):
+        """Energy density (J/m^3), first Piola-Kirchhoff stress (Pa) and tangent dP/dF (9x9)
+        at one deformation gradient, volumetric part included at J = det F."""
+        m = np.asarray(fibre, dtype=float)
+        m = m / np.linalg.norm(m)
+        return mk.full_stress(self.code, self.param_vector, np.asarray(F, dtype=float), m,
+                              float(activation), tangent)
+
+    def uniaxial_nominal_stress(self, stretch, activation=0.0):
+        """Nominal fibre stress (Pa) of the incompressible uniaxial state along the fibre.
+
+        F = diag(l, l^-1/2, l^-1/2); the lateral stress is removed by the
+        incompressibility multiplier: P = P11 - P22 l2 / l1 (any volumetric
+        term is a pure pressure and cancels).
+        """
+        lam = float(stretch)
+        F = np.diag([lam, lam ** -0.5, lam ** -0.5])
+        _, P, _ = self.evaluate(F, (1.0, 0.0, 0.0), activation, tangent=False)
+        return P[0, 0] - P[1, 1] * F[1, 1] / F[0, 0]
+
+
+def muscle(mu, alpha, beta, w0, kappa=1000.0, density=1060.0, volumetric="element", viscosity=0.0,
+           name="muscle"):
+    """Active-passive muscle law of physics.md section 2 (Ehret/Weickenmeier form).
+
+    kappa is the exponent of the coupled penalty mu/(4 kappa)(det C^-kappa - 1):
+    small-strain bulk modulus mu (2 kappa + 1) / 2.
+    """
+    for key, val in (("mu", mu), ("alpha", alpha), ("beta", beta), ("kappa", kappa)):
+        if not val > 0:
+            raise ValueError(f"muscle {key} must be > 0, got {val}")
+    if not 0.0 <= w0 <= 1.0:
+        raise ValueError(f"muscle w0 must be in [0, 1], got {w0}")
+    return Material(mk.MUSCLE, (mu, alpha, beta, w0, kappa), density, volumetric, viscosity, name)
+
+
+def muscle_from_set(set_name, **kwargs):
+    if set_name not in MUSCLE_PARAMETER_SETS:
+        raise KeyError(f"unknown muscle parameter set {set_name!r}; known: {sorted(MUSCLE_PARAMETER_SETS)}")
+    return muscle(**MUSCLE_PARAMETER_SETS[set_name], **kwargs)
+
+
+def neo_hooke(shear_modulus, bulk_modulus, density=1000.0, volumetric="nodal", viscosity=0.0, name="neo-Hooke"):
+    """Nearly incompressible neo-Hookean: mu/2 (J^-2/3 I1 - 3) + K/4 (J^2 - 1 - 2 ln J)."""
+    if not shear_modulus > 0 or not bulk_modulus > 0:
+        raise ValueError(f"neo-Hooke moduli must be > 0, got mu={shear_modulus}, K={bulk_modulus}")
+    return Material(mk.NEO_HOOKE, (shear_modulus, bulk_modulus), density, volumetric, viscosity, name)
+
+
+def neo_hooke_from_E_nu(E, nu, **kwargs):
+    if not 0 < nu < 0.5:
+        raise ValueError(f"Poisson's ratio must be in (0, 0.5), got {nu}")
+    return neo_hooke(E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu)), **kwargs)

@@ -1,0 +1,67 @@
+"""Small 3x3 tensor algebra for the numba kernels.
+
+Everything is written in terms of the deformation gradient F so that stress
+P = dPsi/dF and tangent A = d2Psi/dFdF follow from the chain rule over a few
+invariants. The tensor cross product of Bonet, Gil & Ortigosa (2015),
+(A x B)_kL = e_kim e_LJN A_iJ B_mN, gives the cofactor H = 1/2 F x F and its
+derivative dH : dF = F x dF without any inverse.
+Tangents are 9x9 arrays indexed [3 i + J, 3 k + L].
+"""
+import numba as nb
+import numpy as np
+
+_njit = nb.njit(cache=True, fastmath=False)
+
+
+@_njit
+def cross(A, B):
+    """Tensor cross product A x B (symmetric in A, B)."""
+    C = np.empty((3, 3))
+    C[0, 0] = A[1, 1] * B[2, 2] - A[1, 2] * B[2, 1] - A[2, 1] * B[1, 2] + A[2, 2] * B[1, 1]
+    C[0, 1] = A[1, 2] * B[2, 0] - A[1, 0] * B[2, 2] + A[2, 0] * B[1, 2] - A[2, 2] * B[1, 0]
+    C[0, 2] = A[1, 0] * B[2, 1] - A[1, 1] * B[2, 0] - A[2, 0] * B[1, 1] + A[2, 1] * B[1, 0]
+    C[1, 0] = A[0, 2] * B[2, 1] - A[0, 1] * B[2, 2] + A[2, 1] * B[0, 2] - A[2, 2] * B[0, 1]
+    C[1, 1] = A[0, 0] * B[2, 2] - A[0, 2] * B[2, 0] - A[2, 0] * B[0, 2] + A[2, 2] * B[0, 0]
+    C[1, 2] = A[0, 1] * B[2, 0] - A[0, 0] * B[2, 1] + A[2, 0] * B[0, 1] - A[2, 1] * B[0, 0]
+    C[2, 0] = A[0, 1] * B[1, 2] - A[0, 2] * B[1, 1] - A[1, 1] * B[0, 2] + A[1, 2] * B[0, 1]
+    C[2, 1] = A[0, 2] * B[1, 0] - A[0, 0] * B[1, 2] + A[1, 0] * B[0, 2] - A[1, 2] * B[0, 0]
+    C[2, 2] = A[0, 0] * B[1, 1] - A[0, 1] * B[1, 0] - A[1, 0] * B[0, 1] + A[1, 1] * B[0, 0]
+    return C
+
+
+@_njit
+def det3(F):
+    return (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
+            - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
+            + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
+
+
+@_njit
+def cofactor(F):
+    """H = cof F = det(F) F^-T = 1/2 F x F."""
+    return 0.5 * cross(F, F)
+
+
+@_njit
+def add_outer(A, c, X, Y):
+    """A += c * (X (x) Y) for 3x3 X, Y, as a 9x9 block."""
+    for a in range(9):
+        xa = X[a // 3, a % 3] * c
+        if xa != 0.0:
+            for b in range(9):
+                A[a, b] += xa * Y[b // 3, b % 3]
+
+
+@_njit
+def add_cross_hessian(A, c, X):
+    """A += c * d/dF (X x F), i.e. the bilinear form dF1 : (X x dF2).
+
+    This is the second derivative of J (X = F) and the constant part of d2K.
+    """
+    E = np.zeros((3, 3))
+    for b in range(9):
+        E[b // 3, b % 3] = 1.0
+        G = cross(X, E)
+        E[b // 3, b % 3] = 0.0
+        for a in range(9):
+            A[a, b] += c * G[a // 3, a % 3]

@@ -1,0 +1,1 @@
+"""ROS 2 layer of the eye-orbit model (nodes, message conversion); added later."""
