@@ -1,0 +1,136 @@
+"""Parameter sets (config/*.yaml): loaded, checked against a schema, converted to SI.
+
+Every leaf has a dimension and an allowed range; unknown keys, missing keys,
+wrong units and out-of-range values raise ConfigError naming the file and the key.
+Quantities with units are written "300 Pa", "80 mN", "1.06 g/cm^3" (see units.py).
+"""
+from pathlib import Path
+
+import yaml
+
+from . import units
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
+
+
+class ConfigError(ValueError):
+    pass
+
+
+def Q(dimension, lo, hi, lo_open=False):
+    """A leaf: a quantity of `dimension` in [lo, hi] (lo excluded if lo_open)."""
+    return ("quantity", dimension, lo, hi, lo_open)
+
+
+MAPPINGS = ("identity", "max_active_stress")
+
+_TISSUE = {
+    "E": Q("pressure", 0.0, 1e9, True),
+    "nu": Q("dimensionless", 0.0, 0.49999, True),
+    "density": Q("density", 100.0, 5000.0),
+    "viscosity": Q("viscosity", 0.0, 1e4),
+}
+
+SCHEMA = {
+    "parameter_set": ("string",),
+    "description": ("string",),
+    "muscle": {
+        "mu": Q("pressure", 0.0, 1e7, True),
+        "alpha": Q("dimensionless", 0.0, 100.0, True),
+        "beta": Q("dimensionless", 0.0, 100.0, True),
+        "w0": Q("dimensionless", 0.0, 1.0),
+        "kappa": Q("dimensionless", 0.0, 1e8, True),
+        "density": Q("density", 100.0, 5000.0),
+        "viscosity": Q("viscosity", 0.0, 1e4),
+        "activation_mapping": ("choice", MAPPINGS),
+        "max_active_stress": Q("pressure", 0.0, 1e8, True),
+        "pretension": ("per_muscle", Q("force", 0.0, 2.0)),
+    },
+    "fat": {"intraconal": _TISSUE, "extraconal": _TISSUE},
+    "contact": _TISSUE,
+    "globe": {
+        "density": Q("density", 100.0, 5000.0),
+        "radius": Q("length", 0.005, 0.02),
+    },
+    "dynamics": {
+        "mass_damping": Q("rate", 0.0, 1e4),
+        "rho_inf": Q("dimensionless", 0.0, 1.0),
+        "dt": Q("time", 1e-6, 0.1, True),
+    },
+}
+
+OPTIONAL = {("muscle", "max_active_stress"), ("description",)}
+
+
+def _check(node, schema, path, where):
+    out = {}
+    if not isinstance(node, dict):
+        raise ConfigError(f"{where}: {'.'.join(path) or 'top level'} must be a mapping, got {node!r}")
+    for key in node:
+        if key not in schema:
+            raise ConfigError(f"{where}: unknown key {'.'.join(path + (key,))!r}; allowed here: "
+                              f"{', '.join(sorted(schema))}")
+    for key, sub in schema.items():
+        kpath = path + (key,)
+        name = ".".join(kpath)
+        if key not in node:
+            if kpath in OPTIONAL:
+                continue
+            raise ConfigError(f"{where}: missing key {name!r}")
+        value = node[key]
+        if isinstance(sub, dict):
+            out[key] = _check(value, sub, kpath, where)
+        elif sub[0] == "string":
+            if not isinstance(value, str):
+                raise ConfigError(f"{where}: {name} must be a string, got {value!r}")
+            out[key] = value
+        elif sub[0] == "choice":
+            if value not in sub[1]:
+                raise ConfigError(f"{where}: {name} must be one of {', '.join(sub[1])}, got {value!r}")
+            out[key] = value
+        elif sub[0] == "per_muscle":
+            if not isinstance(value, dict) or not value:
+                raise ConfigError(f"{where}: {name} must map muscle names to values, got {value!r}")
+            out[key] = {m: _leaf(v, sub[1], f"{name}.{m}", where) for m, v in value.items()}
+        else:
+            out[key] = _leaf(value, sub, name, where)
+    return out
+
+
+def _leaf(value, spec, name, where):
+    _, dim, lo, hi, lo_open = spec
+    try:
+        x = units.parse(value, dim)
+    except ValueError as e:
+        raise ConfigError(f"{where}: {name}: {e}") from None
+    if (x <= lo if lo_open else x < lo) or x > hi:
+        lo_s = f"({lo:g}" if lo_open else f"[{lo:g}"
+        raise ConfigError(f"{where}: {name} = {value!r} is out of range {lo_s}, {hi:g}] (SI units)")
+    return x
+
+
+def validate(data, where="<config>"):
+    """Check a parsed config mapping; returns it with every quantity in SI."""
+    cfg = _check(data, SCHEMA, (), where)
+    m = cfg["muscle"]
+    if m["activation_mapping"] == "max_active_stress" and "max_active_stress" not in m:
+        raise ConfigError(f"{where}: muscle.max_active_stress is required with activation_mapping "
+                          "max_active_stress")
+    return cfg
+
+
+def load(name_or_path):
+    """A parameter set by name (config/<name>.yaml) or by path."""
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = CONFIG_DIR / f"{name_or_path}.yaml"
+        if not p.exists():
+            known = sorted(x.stem for x in CONFIG_DIR.glob("*.yaml"))
+            raise ConfigError(f"unknown parameter set {name_or_path!r}; known: {', '.join(known)}")
+    if not p.exists():
+        raise ConfigError(f"{p}: no such file")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML ({e})") from None
+    return validate(data, str(p))
