@@ -6,6 +6,7 @@ averaged-nodal-volume groups, and the pattern of 3x3 node blocks. It returns
 node forces (n, 3) and node blocks (n_blocks, 3, 3); ``dofs`` reduces them to
 the solver's unknowns.
 """
+import numba as nb
 import numpy as np
 
 from . import assembly_kernels as ak
@@ -140,9 +141,48 @@ class Assembler:
             self.pair_pos = np.zeros(0, np.int64)
         self.pair_pos = self.pair_pos.astype(np.int64)
         m = len(self.elements)
-        self._fe = np.zeros((m, 12))
-        self._Ke = np.zeros((m, 12, 12))
         self._energy = np.zeros(m)
+        self._pbar = np.zeros(m)
+        self._hg = np.zeros((len(self.nv_elems), 4, 3))
+        self._d2U = np.zeros(len(self.gV))
+        if len(self.nv_elems):
+            # work of the patch term per block row, to split the rows evenly between threads
+            npn = np.diff(self.patch_ptr)
+            w = np.bincount(self.patch_nodes, np.repeat(npn, npn).astype(float), n)
+            self._row_work = np.cumsum(w)
+        self._row_bounds = {}
+        self._parts = {}
+
+    def _partition(self):
+        """Per-thread node ranges (balanced by element incidences) and element lists for
+        ``element_assemble``: (part_elems, part_ptr, slot, node_bounds). Elements with nodes
+        in two ranges get a buffer slot and are shared out evenly between the threads."""
+        k = max(1, nb.get_num_threads())
+        if k not in self._parts:
+            n = self.mesh.n_nodes
+            cum = np.cumsum(np.bincount(self.tets.ravel(), minlength=n))
+            bounds = np.concatenate([[0], np.searchsorted(cum, cum[-1] * np.arange(1, k) / k) if len(cum) else
+                                     np.zeros(k - 1, int), [n]]).astype(np.int64)
+            node_part = np.searchsorted(bounds, np.arange(n), side="right") - 1
+            ep = node_part[self.tets]
+            inner = np.all(ep == ep[:, :1], axis=1)
+            iface = np.flatnonzero(~inner)
+            slot = -np.ones(len(self.tets), np.int64)
+            slot[iface] = np.arange(len(iface))
+            lists = [np.flatnonzero(inner & (ep[:, 0] == j)) for j in range(k)]
+            share = np.array_split(iface, k)
+            lists = [np.concatenate([a, b]) for a, b in zip(lists, share)]
+            ptr = np.concatenate([[0], np.cumsum([len(x) for x in lists])]).astype(np.int64)
+            self._parts[k] = (np.concatenate(lists).astype(np.int64), ptr, slot, bounds)
+        return self._parts[k]
+
+    def _patch_row_bounds(self):
+        """Node-id bounds of the block rows each thread owns in the patch term."""
+        k = max(1, nb.get_num_threads())
+        if k not in self._row_bounds:
+            cuts = np.searchsorted(self._row_work, self._row_work[-1] * np.arange(1, k) / k)
+            self._row_bounds[k] = np.concatenate([[0], cuts, [self.mesh.n_nodes]]).astype(np.int64)
+        return self._row_bounds[k]
 
     # --------------------------------------------------------------- evaluate
     def assemble(self, u, v, acc, cM=0.0, cV=0.0, want_K=True):
@@ -154,16 +194,21 @@ class Assembler:
         n = self.mesh.n_nodes
         f = np.zeros((n, 3))
         blocks = np.zeros((self.n_blocks if want_K else 0, 3, 3))
-        ak.element_forces(u, v, acc, self.tets, self.dN, self.V0, self.code, self.params, self.fibre,
-                          self.activation, self.nodal_vol, self.eta, self.rho, cM, cV, want_K,
-                          self._fe, self._Ke, self._energy)
-        ak.scatter(self.tets, self._fe, self._Ke, self.blockpos, want_K, f, blocks)
-        energy = float(self._energy.sum())
+        u, v, acc = (np.ascontiguousarray(x, dtype=float) for x in (u, v, acc))
+        energy = 0.0
         if len(self.nv_elems):
-            energy += ak.nodal_volume(u, self.tets, self.dN, self.V0, self.nv_elems, self.corner_g, self.gV,
-                                      self.gcode, self.gparams, self.inc_ptr, self.inc_elem, self.inc_corner,
-                                      self.patch_ptr, self.patch_nodes, self.loc, self.pair_ptr,
-                                      self.pair_pos, want_K, f, blocks)
+            energy += ak.nodal_pressures(u, self.tets, self.dN, self.V0, self.nv_elems, self.corner_g,
+                                         self.inc_ptr, self.inc_elem, self.gV, self.gcode, self.gparams,
+                                         want_K, self._pbar, self._hg, self._d2U)
+        ak.element_assemble(u, v, acc, self.tets, self.dN, self.V0, self.code, self.params, self.fibre,
+                            np.ascontiguousarray(self.activation, dtype=float), self.nodal_vol, self._pbar,
+                            self.eta, self.rho, float(cM), float(cV), want_K, self.blockpos,
+                            *self._partition(), f, blocks, self._energy)
+        energy += float(self._energy.sum())
+        if len(self.nv_elems) and want_K:
+            ak.nodal_patch(self._hg, self._d2U, self.gV, self.loc, self.inc_ptr, self.inc_elem,
+                           self.inc_corner, self.patch_ptr, self.patch_nodes, self.pair_ptr, self.pair_pos,
+                           self._patch_row_bounds(), blocks)
         return f, blocks, energy
 
     def lumped_node_mass(self):

@@ -11,9 +11,25 @@ conserving trapezoidal rule, smaller values damp only the high frequencies.
 from dataclasses import dataclass, field
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .linear import SymmetricSolver
+
+
+_controller = None
+
+
+def one_blas_thread():
+    """Context pinning the BLAS pools to one thread inside time loops: the project rule,
+    and measured on 2 cores at ~16k DOFs, CHOLMOD's supernodal factorization gains
+    nothing from a second BLAS thread (docs/benchmarks.md). Only BLAS is limited, so the
+    numba kernels (OpenMP layer) keep their threads. The controller is built once:
+    threadpool_limits() rescans the loaded libraries on every entry (about 1 ms).
+    """
+    global _controller
+    if _controller is None:
+        _controller = ThreadpoolController()
+    return _controller.limit(limits=1, user_api="blas")
 
 
 class ConvergenceError(RuntimeError):
@@ -28,6 +44,12 @@ class NewtonSettings:
     max_iterations: int = 25
     line_search: bool = True
     min_step: float = 1.0 / 64
+    # Reuse the last factorization (across iterations and steps) while it converges fast
+    # enough: a modified Newton that saves most factorizations in time loops; refactor when
+    # an iteration reduces the residual by less than reuse_ratio. Converged states meet the
+    # same tolerances; only the path (and the iteration count) differs.
+    reuse_tangent: bool = False
+    reuse_ratio: float = 0.25
 
 
 @dataclass
@@ -36,15 +58,18 @@ class NewtonStats:
     residuals: list = field(default_factory=list)
     increments: list = field(default_factory=list)
     line_search_cuts: int = 0
+    factorizations: int = 0
 
 
-def newton(problem, state, evaluate, build, solver, settings):
-    """Solve r(state) = 0. evaluate(state) -> (r, tangent data, info);
-    build(state, dd) -> trial state for the correction dd.
+def newton(problem, state, evaluate, build, solver, settings, tag=None):
+    """Solve r(state) = 0. evaluate(state, want_K) -> (r, tangent data, info);
+    build(state, dd) -> trial state for the correction dd. tag identifies the tangent's
+    kind (e.g. the time step): a kept factorization is reused only for the same tag.
 
     Returns (state, stats); raises ConvergenceError.
     """
-    r, data, info = evaluate(state)
+    reuse = settings.reuse_tangent and solver.has_factor(tag)
+    r, data, info = evaluate(state, not reuse)
     stats = NewtonStats()
     rn = np.linalg.norm(r)
     scale = max(rn, np.linalg.norm(info["node_forces"]), 1e-300)
@@ -56,13 +81,20 @@ def newton(problem, state, evaluate, build, solver, settings):
     for it in range(1, settings.max_iterations + 1):
         if not np.isfinite(rn):
             raise ConvergenceError("residual is not finite (an element inverted?)")
-        dd = -solver.solve(problem.matrix(data), r)
+        if reuse:
+            dd = -solver.resolve(r)
+        else:
+            if data is None:
+                r, data, info = evaluate(state, True)
+            dd = -solver.solve(problem.matrix(data), r, tag)
+            stats.factorizations += 1
         if not np.all(np.isfinite(dd)):
             raise ConvergenceError("linear solve gave a non-finite correction")
         alpha = 1.0
+        want_K = not settings.reuse_tangent
         while True:
             trial = build(state, alpha * dd)
-            r_t, data_t, info_t = evaluate(trial)
+            r_t, data_t, info_t = evaluate(trial, want_K)
             rn_t = np.linalg.norm(r_t)
             if np.isfinite(rn_t) and (not settings.line_search or rn_t <= (1 - 1e-4 * alpha) * rn
                                       or alpha <= settings.min_step):
@@ -71,6 +103,9 @@ def newton(problem, state, evaluate, build, solver, settings):
                 raise ConvergenceError("line search found no finite residual (an element inverted?)")
             alpha *= 0.5
             stats.line_search_cuts += 1
+        # with a kept factorization, refactor when it stops converging fast
+        if settings.reuse_tangent:
+            reuse = rn_t <= settings.reuse_ratio * rn
         state, r, data, rn = trial, r_t, data_t, rn_t
         total += alpha * dd
         inc = np.max(np.abs(alpha * dd)) if len(dd) else 0.0
@@ -106,7 +141,7 @@ class StaticSolver:
         t0 = state.t
         dt = dt_nominal = (t_end - t0) / steps
         t, cuts = t0, 0
-        with threadpool_limits(1):
+        with one_blas_thread():
             while True:
                 t_next = t_end if (dt == 0 or t + dt >= t_end - 1e-12 * abs(dt)) else t + dt
                 trial = state.copy()
@@ -114,7 +149,7 @@ class StaticSolver:
                 self._predict(trial, t_next)
                 try:
                     state, stats = newton(self.problem, trial, self._evaluate, self._build, self.solver,
-                                          self.settings)
+                                          self.settings, tag="static")
                 except ConvergenceError:
                     cuts += 1
                     if cuts > self.max_cuts or dt == 0:
@@ -128,8 +163,8 @@ class StaticSolver:
                 if t_next >= t_end or dt == 0:
                     return state
 
-    def _evaluate(self, state):
-        return self.problem.evaluate(state, dynamic=False)
+    def _evaluate(self, state, want_K=True):
+        return self.problem.evaluate(state, dynamic=False, want_K=want_K)
 
     def _predict(self, trial, t):
         """Move the prescribed components to their values at t, and the free DOFs by the
@@ -139,7 +174,8 @@ class StaticSolver:
         du = self.problem.dirichlet_increment(trial, t)
         if np.any(du):
             rhs = self.problem.tangent_times(trial, du)
-            dd = -self.solver.solve(self.problem.matrix(self.problem.evaluate(trial, dynamic=False)[1]), rhs)
+            dd = -self.solver.solve(self.problem.matrix(self.problem.evaluate(trial, dynamic=False)[1]), rhs,
+                                    "static")
             self.problem.apply_dirichlet(trial, t)
             for _ in range(20):  # keep the prediction where the residual is finite
                 test = trial.copy()
@@ -177,7 +213,7 @@ class GeneralizedAlpha:
         """One step of size h; on Newton failure, the step is done as two half steps
         (recursively, at most max_cuts levels). Returns the new state."""
         self.last_stats = []
-        with threadpool_limits(1):
+        with one_blas_thread():
             return self._advance(state, h, 0)
 
     def _advance(self, state, h, depth):
@@ -212,11 +248,12 @@ class GeneralizedAlpha:
             s._dq = dq
             return s
 
-        def evaluate(state):
-            return self.problem.evaluate(state, *coeffs, dynamic=True)
+        def evaluate(state, want_K=True):
+            return self.problem.evaluate(state, *coeffs, dynamic=True, want_K=want_K)
 
         seed = base.copy()
         seed._dq = dq0
-        new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings)
+        new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
+                            tag=("dynamic", h))
         del new._dq
         return new, stats

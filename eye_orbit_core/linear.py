@@ -21,11 +21,26 @@ class SymmetricSolver:
     def __init__(self):
         self._factor = None
         self._pattern = None
+        self._lu = None
+        self._tag = None
         self.fallbacks = 0
 
-    def solve(self, A, b):
-        """Solve A x = b for a symmetric A (scipy sparse)."""
-        A = sp.csc_matrix(A)
+    def has_factor(self, tag=None):
+        """True when a factorization made for `tag` is kept (see resolve)."""
+        return (self._factor is not None or self._lu is not None) and self._tag == tag
+
+    def resolve(self, b):
+        """Solve with the last factorization (a modified-Newton step)."""
+        if self._lu is not None:
+            return self._lu.solve(np.asarray(b, dtype=float))
+        return self._factor(b)
+
+    def solve(self, A, b, tag=None):
+        """Factor a symmetric A (scipy sparse), keep the factorization under `tag`, solve A x = b."""
+        self._tag = tag
+        self._lu = None
+        # CSR of a symmetric matrix, transposed, is its CSC form without a copy
+        A = A.T if sp.issparse(A) and A.format == "csr" else sp.csc_matrix(A)
         if cholmod is not None:
             try:
                 key = (A.shape, A.nnz)
@@ -38,4 +53,5 @@ class SymmetricSolver:
                 return self._factor(b)
             except cholmod.CholmodNotPositiveDefiniteError:
                 self.fallbacks += 1
-        return spla.splu(A).solve(np.asarray(b, dtype=float))
+        self._lu = spla.splu(sp.csc_matrix(A))
+        return self._lu.solve(np.asarray(b, dtype=float))

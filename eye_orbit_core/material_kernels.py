@@ -3,15 +3,104 @@
 Each law is split into an element part W(F) and a volumetric part U(J), so that
 U can be evaluated either per element or at averaged nodal volumes
 (see ``assembly``). Codes and parameter layouts are owned by ``materials``.
+
+The public functions return new arrays (for users and tests); the element
+loops call the ``*_into`` / ``add_*`` forms, which write into caller-owned
+buffers: S3 (10, 3, 3) and S9 (2, 9, 9) scratch, so nothing is allocated per
+element.
 """
 import math
 
 import numpy as np
 
-from .tensor import _njit, add_cross_hessian, add_outer, cofactor, cross, det3
+from .tensor import _njit, add_cross_hessian, add_outer, cofactor_into, cross_into, ddot, det3, matmul_into
 
 MUSCLE = 0  # params: mu, alpha, beta, w0, kappa
 NEO_HOOKE = 1  # params: mu, bulk
+
+
+@_njit
+def element_part_into(code, p, F, H, m, wa, want_tangent, P, A, S3, S9):
+    """Element part for one F with cofactor H: sets P (3x3) and, if want_tangent, A (9x9);
+    returns W."""
+    P[:, :] = 0.0
+    if want_tangent:
+        A[:, :] = 0.0
+    if code == MUSCLE:
+        mu, alpha, beta, w0 = p[0], p[1], p[2], p[3]
+        L, Q, FQ, HL, dK = S3[0], S3[1], S3[2], S3[3], S3[4]
+        for i in range(3):
+            for j in range(3):
+                mm = m[i] * m[j]
+                L[i, j] = (1.0 - w0) * mm + (w0 / 3.0 if i == j else 0.0)
+                Q[i, j] = L[i, j] + wa * mm
+        matmul_into(F, Q, FQ)
+        I = ddot(F, FQ)
+        matmul_into(H, L, HL)
+        K = ddot(H, HL)
+        eI = math.exp(alpha * (I - 1.0))
+        eK = math.exp(beta * (K - 1.0))
+        W = 0.25 * mu * ((eI - 1.0) / alpha + (eK - 1.0) / beta)
+        f1 = 0.25 * mu * eI
+        g1 = 0.25 * mu * eK
+        cross_into(HL, F, dK)  # dK/dF = 2 (H L) x F; FQ: dI/dF = 2 F Q
+        for i in range(3):
+            for j in range(3):
+                FQ[i, j] *= 2.0
+                dK[i, j] *= 2.0
+                P[i, j] = f1 * FQ[i, j] + g1 * dK[i, j]
+        if want_tangent:
+            add_outer(A, alpha * f1, FQ, FQ)
+            add_outer(A, beta * g1, dK, dK)
+            for i in range(3):
+                for J in range(3):
+                    for L_ in range(3):
+                        A[3 * i + J, 3 * i + L_] += 2.0 * f1 * Q[J, L_]
+            # d2K = 2 [ ((F x dF) L) x F + (H L) x dF ]; the first is the bilinear
+            # form dH1 : dH2 L with dH = F x dF, i.e. DH^T (I (x) L) DH
+            add_cross_hessian(A, 2.0 * g1, HL)
+            DH, Y = S9[0], S9[1]
+            DH[:, :] = 0.0
+            add_cross_hessian(DH, 1.0, F)
+            for k in range(3):
+                for L_ in range(3):
+                    for b in range(9):
+                        Y[3 * k + L_, b] = (L[L_, 0] * DH[3 * k, b] + L[L_, 1] * DH[3 * k + 1, b]
+                                            + L[L_, 2] * DH[3 * k + 2, b])
+            for a in range(9):
+                for b in range(a, 9):  # symmetric: upper triangle, mirrored
+                    s = 0.0
+                    for c in range(9):
+                        s += DH[c, a] * Y[c, b]
+                    A[a, b] += 2.0 * g1 * s
+                    if b != a:
+                        A[b, a] += 2.0 * g1 * s
+        return W
+    else:  # NEO_HOOKE, isochoric part mu/2 (J^-2/3 I1 - 3)
+        mu = p[0]
+        J = det3(F)
+        I1 = ddot(F, F)
+        Jm23 = J ** (-2.0 / 3.0)
+        W = 0.5 * mu * (Jm23 * I1 - 3.0)
+        w1 = 0.5 * mu * Jm23
+        wJ = -mu / 3.0 * I1 * Jm23 / J
+        for i in range(3):
+            for j in range(3):
+                P[i, j] = 2.0 * w1 * F[i, j] + wJ * H[i, j]
+        if want_tangent:
+            w1J = -mu / 3.0 * Jm23 / J
+            wJJ = 5.0 * mu / 9.0 * I1 * Jm23 / (J * J)
+            dI1 = S3[0]
+            for i in range(3):
+                for j in range(3):
+                    dI1[i, j] = 2.0 * F[i, j]
+            add_outer(A, w1J, dI1, H)
+            add_outer(A, w1J, H, dI1)
+            add_outer(A, wJJ, H, H)
+            for a in range(9):
+                A[a, a] += 2.0 * w1
+            add_cross_hessian(A, wJ, F)
+        return W
 
 
 @_njit
@@ -19,64 +108,12 @@ def element_part(code, p, F, m, wa, want_tangent):
     """Return (W, P, A) of the element part for one deformation gradient."""
     P = np.zeros((3, 3))
     A = np.zeros((9, 9))
-    if code == MUSCLE:
-        mu, alpha, beta, w0 = p[0], p[1], p[2], p[3]
-        M = np.outer(m, m)
-        L = (1.0 - w0) * M
-        for i in range(3):
-            L[i, i] += w0 / 3.0
-        Q = L + wa * M
-        FQ = F @ Q
-        I = np.sum(F * FQ)
-        H = cofactor(F)
-        HL = H @ L
-        K = np.sum(H * HL)
-        eI = math.exp(alpha * (I - 1.0))
-        eK = math.exp(beta * (K - 1.0))
-        W = 0.25 * mu * ((eI - 1.0) / alpha + (eK - 1.0) / beta)
-        f1 = 0.25 * mu * eI
-        g1 = 0.25 * mu * eK
-        dI = 2.0 * FQ
-        dK = 2.0 * cross(HL, F)
-        P += f1 * dI + g1 * dK
-        if want_tangent:
-            add_outer(A, alpha * f1, dI, dI)
-            add_outer(A, beta * g1, dK, dK)
-            for i in range(3):
-                for J in range(3):
-                    for L_ in range(3):
-                        A[3 * i + J, 3 * i + L_] += 2.0 * f1 * Q[J, L_]
-            # d2K = 2 [ ((F x dF) L) x F + (H L) x dF ]
-            add_cross_hessian(A, 2.0 * g1, HL)
-            E = np.zeros((3, 3))
-            for b in range(9):
-                E[b // 3, b % 3] = 1.0
-                G = cross(cross(F, E) @ L, F)
-                E[b // 3, b % 3] = 0.0
-                for a in range(9):
-                    A[a, b] += 2.0 * g1 * G[a // 3, a % 3]
-        return W, P, A
-    else:  # NEO_HOOKE, isochoric part mu/2 (J^-2/3 I1 - 3)
-        mu = p[0]
-        J = det3(F)
-        H = cofactor(F)
-        I1 = np.sum(F * F)
-        Jm23 = J ** (-2.0 / 3.0)
-        W = 0.5 * mu * (Jm23 * I1 - 3.0)
-        w1 = 0.5 * mu * Jm23
-        wJ = -mu / 3.0 * I1 * Jm23 / J
-        P += 2.0 * w1 * F + wJ * H
-        if want_tangent:
-            w1J = -mu / 3.0 * Jm23 / J
-            wJJ = 5.0 * mu / 9.0 * I1 * Jm23 / (J * J)
-            dI1 = 2.0 * F
-            add_outer(A, w1J, dI1, H)
-            add_outer(A, w1J, H, dI1)
-            add_outer(A, wJJ, H, H)
-            for a in range(9):
-                A[a, a] += 2.0 * w1
-            add_cross_hessian(A, wJ, F)
-        return W, P, A
+    H = np.empty((3, 3))
+    cofactor_into(F, H)
+    S3 = np.empty((10, 3, 3))
+    S9 = np.empty((2, 9, 9))
+    W = element_part_into(code, p, F, H, m, wa, want_tangent, P, A, S3, S9)
+    return W, P, A
 
 
 @_njit
@@ -94,17 +131,66 @@ def volumetric(code, p, J):
 
 
 @_njit
+def add_pressure(dU, d2U, F, H, want_tangent, P, A):
+    """Add a volumetric term with U'(J) = dU, U''(J) = d2U: P += dU H,
+    A += d2U H (x) H + dU dH/dF. With d2U = 0 it is the element part of the
+    averaged-nodal-volume term."""
+    for i in range(3):
+        for j in range(3):
+            P[i, j] += dU * H[i, j]
+    if want_tangent:
+        if d2U != 0.0:
+            add_outer(A, d2U, H, H)
+        add_cross_hessian(A, dU, F)
+
+
+@_njit
 def full_stress(code, p, F, m, wa, want_tangent):
     """Element part plus the volumetric part at the element's own J."""
     W, P, A = element_part(code, p, F, m, wa, want_tangent)
-    J = det3(F)
-    U, dU, d2U = volumetric(code, p, J)
-    H = cofactor(F)
-    P += dU * H
-    if want_tangent:
-        add_outer(A, d2U, H, H)
-        add_cross_hessian(A, dU, F)
+    U, dU, d2U = volumetric(code, p, det3(F))
+    H = np.empty((3, 3))
+    cofactor_into(F, H)
+    add_pressure(dU, d2U, F, H, want_tangent, P, A)
     return W + U, P, A
+
+
+@_njit
+def add_kelvin_voigt(eta, F, Fdot, cv, want_tangent, P, A, S3, S9):
+    """P += eta F Edot, Edot = sym(F^T Fdot); A += the symmetric part of its tangent
+    (see ``kelvin_voigt``)."""
+    Ed, G, Av = S3[8], S3[9], S9[0]
+    for I in range(3):
+        for J in range(3):
+            Ed[I, J] = 0.5 * (F[0, I] * Fdot[0, J] + F[1, I] * Fdot[1, J] + F[2, I] * Fdot[2, J]
+                              + F[0, J] * Fdot[0, I] + F[1, J] * Fdot[1, I] + F[2, J] * Fdot[2, I])
+    for i in range(3):
+        for J in range(3):
+            P[i, J] += eta * (F[i, 0] * Ed[0, J] + F[i, 1] * Ed[1, J] + F[i, 2] * Ed[2, J])
+    if not want_tangent:
+        return
+    # column b = (m, N): dF = e_m e_N^T, dFdot = cv dF
+    for mm in range(3):
+        for N in range(3):
+            # G = sym(dF^T Fdot + cv F^T dF): (dF^T Fdot)_IJ = d_IN Fdot_mJ, (F^T dF)_IJ = F_mI d_JN
+            for I in range(3):
+                for J in range(3):
+                    g = 0.0
+                    if I == N:
+                        g += Fdot[mm, J] + cv * F[mm, J]
+                    if J == N:
+                        g += Fdot[mm, I] + cv * F[mm, I]
+                    G[I, J] = 0.5 * g
+            b = 3 * mm + N
+            for i in range(3):
+                for J in range(3):
+                    s = F[i, 0] * G[0, J] + F[i, 1] * G[1, J] + F[i, 2] * G[2, J]
+                    if i == mm:
+                        s += Ed[N, J]
+                    Av[3 * i + J, b] = eta * s
+    for a in range(9):
+        for b in range(9):
+            A[a, b] += 0.5 * (Av[a, b] + Av[b, a])
 
 
 @_njit
@@ -114,18 +200,9 @@ def kelvin_voigt(eta, F, Fdot, cv, want_tangent):
     The tangent is d/dd with dF = dd and dFdot = cv dd (cv = dv/dd of the
     integrator); only its symmetric part is returned for the symmetric solver.
     """
-    C = F.T @ Fdot
-    Ed = 0.5 * (C + C.T)
-    P = eta * (F @ Ed)
+    P = np.zeros((3, 3))
     A = np.zeros((9, 9))
-    if want_tangent:
-        E = np.zeros((3, 3))
-        for b in range(9):
-            E[b // 3, b % 3] = 1.0
-            G = E.T @ Fdot + cv * (F.T @ E)
-            dP = eta * (E @ Ed + F @ (0.5 * (G + G.T)))
-            E[b // 3, b % 3] = 0.0
-            for a in range(9):
-                A[a, b] += dP[a // 3, a % 3]
-        A = 0.5 * (A + A.T)
+    S3 = np.empty((10, 3, 3))
+    S9 = np.empty((2, 9, 9))
+    add_kelvin_voigt(eta, F, Fdot, cv, want_tangent, P, A, S3, S9)
     return P, A

@@ -13,7 +13,7 @@ import scipy.sparse as sp
 
 from . import assembly_kernels as ak
 from .assembly import Assembler
-from .rigid import RigidBody, exp_so3, hat, log_so3
+from .rigid import RigidBody, exp_so3, log_so3
 
 
 def _as_fn(value, shape):
@@ -21,7 +21,9 @@ def _as_fn(value, shape):
     if callable(value):
         return lambda t: np.broadcast_to(np.asarray(value(t), dtype=float), shape)
     arr = np.broadcast_to(np.asarray(value, dtype=float), shape).copy()
-    return lambda t: arr
+    fn = lambda t: arr  # noqa: E731
+    fn.constant = True  # lets the rate and load code skip it
+    return fn
 
 
 @dataclass
@@ -191,6 +193,11 @@ class Problem:
         self._gravity_nodes = np.zeros((n, 3))
         rho_v = asm.rho * asm.V0 / 4.0
         self._node_mass = np.bincount(asm.tets.ravel(), np.repeat(rho_v, 4), n)
+        self._free_mask = self.red >= 0
+        self._free_red = self.red[self._free_mask]
+        self._T0 = np.zeros((n, 3, 6))
+        self._T0[:, 0, 0] = self._T0[:, 1, 1] = self._T0[:, 2, 2] = 1.0
+        self._rates_cache = (None, None, None)
         self._final = True
         return self
 
@@ -232,22 +239,31 @@ class Problem:
         y = np.zeros_like(du)
         ak.block_matvec(self.assembler.block_rows, self.assembler.block_cols, blocks, du, y)
         r = np.zeros(self.n_dofs)
-        free = self.red >= 0
-        np.add.at(r, self.red[free], y[free])
+        r[self._free_red] += y[self._free_mask]  # each free component has its own DOF
         Tn = self._node_targets(state)
-        for a in self.slaved_nodes:
-            r[self.targets_idx[a]] += Tn[a].T @ y[a]
+        ak.reduce_slaved(y, np.zeros((0, 3, 3)), self.targets_idx, Tn, self.slaved_nodes, np.zeros(0, np.int64),
+                         self.sl_rows[:0], self.sl_cols[:0], self.sl_pos[:0], r, np.zeros(0))
         return r
 
     def _dirichlet_rates(self, t, h=1e-6):
-        """Prescribed node velocity and acceleration (central differences of the functions)."""
+        """Prescribed node velocity and acceleration (central differences of the functions).
+
+        Constant values have zero rates; the last time's result is cached, since Newton
+        asks for the same t at every iteration (prescribed values are functions of t only).
+        """
         n = self.mesh.n_nodes
+        if self._final and self._rates_cache[0] == t:
+            return self._rates_cache[1].copy(), self._rates_cache[2].copy()
         v = np.zeros((n, 3))
         a = np.zeros((n, 3))
         for nodes, comps, fn in self._dirichlet:
+            if getattr(fn, "constant", False):
+                continue
             up, u0, um = fn(t + h), fn(t), fn(t - h)
             v[np.ix_(nodes, comps)] = (up - um) / (2 * h)
             a[np.ix_(nodes, comps)] = (up - 2 * u0 + um) / h ** 2
+        if self._final:
+            self._rates_cache = (t, v.copy(), a.copy())
         return v, a
 
     def activation_at(self, t):
@@ -264,10 +280,11 @@ class Problem:
             v, a = self._dirichlet_rates(state.t)
         else:
             v, a = np.zeros((n, 3)), np.zeros((n, 3))
-        free = self.red >= 0
         if dynamic:
-            v[free] = state.v[self.red[free]]
-            a[free] = state.vdot[self.red[free]]
+            free = self._free_mask if self._final else self.red >= 0
+            red = self._free_red if self._final else self.red[free]
+            v[free] = state.v[red]
+            a[free] = state.vdot[red]
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             X = self.offsets[b.nodes]
             u[b.nodes] = bs.c + X @ bs.R.T - X
@@ -283,13 +300,23 @@ class Problem:
     def external_node_forces(self, t):
         n = self.mesh.n_nodes
         f = self._node_mass[:, None] * self.gravity[None, :]
-        for tri, fn in self._tractions:
+        for k, (tri, fn) in enumerate(self._tractions):
+            w = self._traction_weights(k, tri)
+            f += w[:, None] * fn(t)[None, :]
+        for nodes, fn in self._node_forces:
+            val = np.broadcast_to(fn(t), (len(nodes), 3))
+            for i in range(3):
+                f[:, i] += np.bincount(nodes, val[:, i], n)
+        return f
+
+    def _traction_weights(self, k, tri):
+        """Node shares (m^2) of the reference area of traction k's triangles, computed once."""
+        cache = self.__dict__.setdefault("_traction_w", {})
+        if k not in cache or cache[k][0] is not tri:
             p = self.mesh.nodes[tri]
             area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-            np.add.at(f, tri.ravel(), np.repeat(area / 3.0, 3)[:, None] * fn(t)[None, :])
-        for nodes, fn in self._node_forces:
-            np.add.at(f, nodes, fn(t))
-        return f
+            cache[k] = (tri, np.bincount(tri.ravel(), np.repeat(area / 3.0, 3), self.mesh.n_nodes))
+        return cache[k][1]
 
     # -------------------------------------------------------------- residual
     def evaluate(self, state, cM=0.0, cV=0.0, dynamic=True, want_K=True):
@@ -319,8 +346,7 @@ class Problem:
             ak.reduce_slaved(net, blocks, self.targets_idx, Tn, self.slaved_nodes, self.sl_pairs, self.sl_rows,
                              self.sl_cols, self.sl_pos, r, data)
         else:
-            free = self.red >= 0
-            np.add.at(r, self.red[free], net[free])
+            r[self._free_red] += net[self._free_mask]  # each free component has its own DOF
             ak.reduce_slaved(net, np.zeros((0, 3, 3)), self.targets_idx, Tn, self.slaved_nodes,
                              np.zeros(0, np.int64), self.sl_rows[:0], self.sl_cols[:0], self.sl_pos[:0], r,
                              np.zeros(0))
@@ -329,14 +355,16 @@ class Problem:
         return r, data, {"energy": energy, "node_forces": f, "u": u}
 
     def _node_targets(self, state):
-        n = self.mesh.n_nodes
-        T = np.zeros((n, 3, 6))
-        T[:, 0, 0] = T[:, 1, 1] = T[:, 2, 2] = 1.0
+        """dx_node = T dd per node (n, 3, 6): identity for free nodes, [I, -R hat(X)] for slaved."""
+        T = self._T0.copy()
         for b, bs in zip(self.bodies, state.bodies):
             X = self.offsets[b.nodes]
-            # dx = dc - R hat(X) dtheta
-            RX = np.einsum("ij,njk->nik", bs.R, np.array([hat(x) for x in X]).reshape(-1, 3, 3))
-            T[b.nodes, :, 3:] = -RX
+            # dx = dc - R hat(X) dtheta, and R hat(X) = hat(R X) R
+            RX = X @ bs.R.T
+            Hx = np.zeros((len(X), 3, 3))
+            Hx[:, 0, 1], Hx[:, 0, 2], Hx[:, 1, 2] = -RX[:, 2], RX[:, 1], -RX[:, 0]
+            Hx[:, 1, 0], Hx[:, 2, 0], Hx[:, 2, 1] = RX[:, 2], -RX[:, 1], RX[:, 0]
+            T[b.nodes, :, 3:] = -(Hx @ bs.R)
         return T
 
     def _body_terms(self, i, b, bs, state, net, r, data, cM, cV, aM, dynamic, want_K):
@@ -376,7 +404,7 @@ class Problem:
         gx = np.einsum("ni,ni->", g, X)
         G += 0.5 * (g.T @ X + X.T @ g) - gx * np.eye(3)
         K[3:, 3:] += G
-        np.add.at(data, self.body_pos[i], K.ravel())
+        data[self.body_pos[i]] += K.ravel()  # 36 distinct positions
 
     def matrix(self, data):
         """The tangent as a scipy CSR matrix."""

@@ -6,6 +6,10 @@ invariants. The tensor cross product of Bonet, Gil & Ortigosa (2015),
 (A x B)_kL = e_kim e_LJN A_iJ B_mN, gives the cofactor H = 1/2 F x F and its
 derivative dH : dF = F x dF without any inverse.
 Tangents are 9x9 arrays indexed [3 i + J, 3 k + L].
+
+The ``*_into`` / ``add_*`` helpers write into caller-owned arrays: the element
+loops call them once per element, where a heap allocation costs more than the
+arithmetic.
 """
 import numba as nb
 import numpy as np
@@ -14,9 +18,8 @@ _njit = nb.njit(cache=True, fastmath=False)
 
 
 @_njit
-def cross(A, B):
-    """Tensor cross product A x B (symmetric in A, B)."""
-    C = np.empty((3, 3))
+def cross_into(A, B, C):
+    """C = A x B (symmetric in A, B); C must not alias A or B."""
     C[0, 0] = A[1, 1] * B[2, 2] - A[1, 2] * B[2, 1] - A[2, 1] * B[1, 2] + A[2, 2] * B[1, 1]
     C[0, 1] = A[1, 2] * B[2, 0] - A[1, 0] * B[2, 2] + A[2, 0] * B[1, 2] - A[2, 2] * B[1, 0]
     C[0, 2] = A[1, 0] * B[2, 1] - A[1, 1] * B[2, 0] - A[2, 0] * B[1, 1] + A[2, 1] * B[1, 0]
@@ -26,6 +29,13 @@ def cross(A, B):
     C[2, 0] = A[0, 1] * B[1, 2] - A[0, 2] * B[1, 1] - A[1, 1] * B[0, 2] + A[1, 2] * B[0, 1]
     C[2, 1] = A[0, 2] * B[1, 0] - A[0, 0] * B[1, 2] + A[1, 0] * B[0, 2] - A[1, 2] * B[0, 0]
     C[2, 2] = A[0, 0] * B[1, 1] - A[0, 1] * B[1, 0] - A[1, 0] * B[0, 1] + A[1, 1] * B[0, 0]
+
+
+@_njit
+def cross(A, B):
+    """Tensor cross product A x B (symmetric in A, B)."""
+    C = np.empty((3, 3))
+    cross_into(A, B, C)
     return C
 
 
@@ -37,9 +47,38 @@ def det3(F):
 
 
 @_njit
+def cofactor_into(F, H):
+    """H = cof F = det(F) F^-T = 1/2 F x F."""
+    cross_into(F, F, H)
+    for i in range(3):
+        for j in range(3):
+            H[i, j] *= 0.5
+
+
+@_njit
 def cofactor(F):
     """H = cof F = det(F) F^-T = 1/2 F x F."""
-    return 0.5 * cross(F, F)
+    H = np.empty((3, 3))
+    cofactor_into(F, H)
+    return H
+
+
+@_njit
+def matmul_into(A, B, C):
+    """C = A B for 3x3 (an explicit loop: numba's ``@`` calls BLAS and allocates)."""
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@_njit
+def ddot(A, B):
+    """A : B for 3x3."""
+    s = 0.0
+    for i in range(3):
+        for j in range(3):
+            s += A[i, j] * B[i, j]
+    return s
 
 
 @_njit
@@ -53,15 +92,28 @@ def add_outer(A, c, X, Y):
 
 
 @_njit
+def _levi(i, j, k):
+    """e_ijk for indices in 0..2."""
+    return 0.5 * (i - j) * (j - k) * (k - i)
+
+
+@_njit
 def add_cross_hessian(A, c, X):
     """A += c * d/dF (X x F), i.e. the bilinear form dF1 : (X x dF2).
 
     This is the second derivative of J (X = F) and the constant part of d2K.
+    Entry [3k+L, 3m+N] is c e_kim e_LJN X_iJ: at most one i and one J are
+    non-zero, so it is written directly (no unit-tensor loop).
     """
-    E = np.zeros((3, 3))
-    for b in range(9):
-        E[b // 3, b % 3] = 1.0
-        G = cross(X, E)
-        E[b // 3, b % 3] = 0.0
-        for a in range(9):
-            A[a, b] += c * G[a // 3, a % 3]
+    for k in range(3):
+        for m in range(3):
+            if k == m:
+                continue
+            i = 3 - k - m
+            ekim = _levi(k, i, m)
+            for L in range(3):
+                for N in range(3):
+                    if L == N:
+                        continue
+                    J = 3 - L - N
+                    A[3 * k + L, 3 * m + N] += c * ekim * _levi(L, J, N) * X[i, J]
