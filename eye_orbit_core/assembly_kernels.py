@@ -15,7 +15,7 @@ import numpy as np
 from .material_kernels import add_kelvin_voigt, add_pressure, element_part_into, volumetric
 from .tensor import cofactor_into, det3
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _gradient_into(x, tets, e, G, out):
     """out = sum_a x[tets[e, a]] (x) G[a] (the displacement or velocity gradient)."""
     for i in range(3):
@@ -26,7 +26,7 @@ def _gradient_into(x, tets, e, G, out):
             out[i, J] = s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _element(e, u, v, acc, tets, dN, V0, code, params, fibre, act, nodal_vol, pbar, eta, rho, cM, cV,
              want_K, fe, Ke, S3, S9, F, Fd, H, P, A, D):
     """Force fe (4, 3) and effective tangent blocks Ke (16, 3, 3) of element e; returns W V0.
@@ -82,7 +82,7 @@ def _element(e, u, v, acc, tets, dN, V0, code, params, fibre, act, nodal_vol, pb
     return W * V
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def element_assemble(u, v, acc, tets, dN, V0, code, params, fibre, act, nodal_vol, pbar, eta, rho,
                      cM, cV, want_K, blockpos, part_elems, part_ptr, slot, node_bounds, f, blocks, energy):
     """Internal + inertial + viscous element forces and effective tangents, added into node
@@ -136,7 +136,7 @@ def element_assemble(u, v, acc, tets, dN, V0, code, params, fibre, act, nodal_vo
                              node_bounds[k], node_bounds[k + 1], f, blocks)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _add_element(tets, e, blockpos, fe, Ke, want_K, lo, hi, f, blocks):
     """Add the rows of element e's force and blocks whose node is in [lo, hi)."""
     for a in range(4):
@@ -153,7 +153,7 @@ def _add_element(tets, e, blockpos, fe, Ke, want_K, lo, hi, f, blocks):
                         blocks[p, i, k] += Ke[4 * a + b, i, k]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def nodal_pressures(u, tets, dN, V0, elems, corner_g, inc_ptr, inc_elem, gV, gcode, gparams,
                     want_K, pbar, hg, d2U):
     """First pass of the averaged-nodal-volume term: nodal J_g = sum_e v_e/4 / sum_e V_e/4,
@@ -190,7 +190,7 @@ def nodal_pressures(u, tets, dN, V0, elems, corner_g, inc_ptr, inc_elem, gV, gco
     return Ug.sum()
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def nodal_patch(hg, d2U, gV, loc, inc_ptr, inc_elem, inc_corner, patch_ptr, patch_nodes, pair_ptr,
                 pair_pos, row_bounds, blocks):
     """Patch term of the averaged-nodal-volume tangent: blocks += U''(J_g)/V_g g_a (x) g_b
@@ -228,7 +228,7 @@ def nodal_patch(hg, d2U, gV, loc, inc_ptr, inc_elem, inc_corner, patch_ptr, patc
                         blocks[p, i, 2] += wi * gv[p0 + b, 2]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def reduce_free(f, blocks, red, free_pairs, free_pos, r, data):
     """Free-node part of the reduction: copy residual components and 3x3 blocks
     (each free block maps to its own CSR entries, so the block loop is parallel)."""
@@ -246,7 +246,7 @@ def reduce_free(f, blocks, red, free_pairs, free_pos, r, data):
                 data[q] += blocks[p, c // 3, c % 3]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def reduce_slaved(f, blocks, targets_idx, targets_T, slaved_nodes, sl_pairs, sl_rows, sl_cols, sl_pos, r, data):
     """Blocks touching slaved nodes: data += T_a^T K_ab T_b; residual += T_a^T f_a.
 
@@ -279,7 +279,7 @@ def reduce_slaved(f, blocks, targets_idx, targets_T, slaved_nodes, sl_pairs, sl_
                                 + targets_T[a, 2, c1] * KT[2, c2])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def block_matvec(rows, cols, blocks, x, y):
     """y += K x for node-space blocks."""
     for p in range(rows.shape[0]):

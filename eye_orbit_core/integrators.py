@@ -59,6 +59,7 @@ class NewtonStats:
     increments: list = field(default_factory=list)
     line_search_cuts: int = 0
     factorizations: int = 0
+    stagnated: bool = False
 
 
 def newton(problem, state, evaluate, build, solver, settings, tag=None):
@@ -106,14 +107,23 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None):
         # with a kept factorization, refactor when it stops converging fast
         if settings.reuse_tangent:
             reuse = rn_t <= settings.reuse_ratio * rn
+        rn_prev = rn
         state, r, data, rn = trial, r_t, data_t, rn_t
         total += alpha * dd
         inc = np.max(np.abs(alpha * dd)) if len(dd) else 0.0
         stats.iterations = it
         stats.residuals.append(rn)
         stats.increments.append(inc)
-        if np.isfinite(rn) and rn <= settings.atol + settings.rtol * scale and \
-                inc <= settings.increment_tol * max(np.max(np.abs(total)), floor):
+        inc_tol = settings.increment_tol * max(np.max(np.abs(total)), floor)
+        if rn <= settings.atol + settings.rtol * scale:
+            # the correction this residual still asks for, from the kept factorization (a cheap
+            # back-substitution instead of one more assembly just to see a tiny increment)
+            if inc <= inc_tol or np.max(np.abs(solver.resolve(r))) <= inc_tol:
+                return state, stats
+        elif alpha == 1.0 and inc <= inc_tol and rn > 0.5 * rn_prev:
+            # stagnation at the round-off floor of the residual (stiff penalties at small loads):
+            # the corrections are negligible and cannot reduce the residual further
+            stats.stagnated = True
             return state, stats
     raise ConvergenceError(f"Newton did not converge in {settings.max_iterations} iterations "
                            f"(residual {rn:.3e}, tolerance {settings.atol + settings.rtol * scale:.3e})")

@@ -14,7 +14,8 @@ arithmetic.
 import numba as nb
 import numpy as np
 
-_njit = nb.njit(cache=True, fastmath=False)
+# error_model="numpy": an inverted element gives inf/nan (which Newton rejects), not an exception
+_njit = nb.njit(cache=True, fastmath=False, error_model="numpy")
 
 
 @_njit
