@@ -73,6 +73,32 @@ def _demo(args):
     return 0
 
 
+def _mesh(args):
+    import os
+    from . import eye_geometry as eg
+    out = args.out
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".npz", ".vtu"):
+        raise SystemExit(f"eye-orbit mesh: --out must end in .npz or .vtu, got {out!r}")
+    outdir = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(outdir):
+        raise SystemExit(f"eye-orbit mesh: output directory {outdir!r} does not exist")
+    print(f"eye-orbit mesh: generating preset {args.preset!r}, {args.eye} eye (gmsh, deterministic)", flush=True)
+    mesh = eg.generate(args.preset, eye=args.eye)
+    if ext == ".vtu":
+        eg.write_vtu(mesh, out)
+    else:
+        eg.save_npz(mesh, out)
+    s = eg.summary(mesh)
+    print(f"  nodes {s['nodes']}, elements {s['elements']}")
+    for name, n in s["elements_per_region"].items():
+        print(f"  {name:16s} {n:7d} elements  {s['region_volume_ml'][name]:8.3f} ml")
+    print(f"  radius ratio min {s['radius_ratio_min']:.4f}, mean {s['radius_ratio_mean']:.4f}")
+    print(f"  orbit volume {s['orbit_volume_ml']:.2f} ml (tissue {s['tissue_volume_ml']:.2f} ml)")
+    print(f"  generation time {s.get('generation_time_s', float('nan')):.1f} s; wrote {out}")
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="eye-orbit", description="Finite-element eye orbit: offline tools.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -88,6 +114,11 @@ def build_parser():
     d.add_argument("--dt", type=float, default=1e-3, help="time step, s")
     d.add_argument("--json", help="write the summary and time series to this JSON file")
     d.set_defaults(func=_demo)
+    me = sub.add_parser("mesh", help="generate the eye-orbit FE mesh (gmsh) and write it")
+    me.add_argument("--preset", choices=["coarse", "paper"], default="coarse")
+    me.add_argument("--eye", choices=["left", "right"], default="left")
+    me.add_argument("--out", required=True, help="output file, .npz or .vtu")
+    me.set_defaults(func=_mesh)
     return p
 
 
