@@ -2,6 +2,7 @@
 import argparse
 import json
 import sys
+import time
 
 import numpy as np
 
@@ -19,21 +20,25 @@ def _range(text):
 
 
 def _material_curve(args):
-    from .materials import muscle_from_set, MUSCLE_PARAMETER_SETS
-    if args.parameter_set not in MUSCLE_PARAMETER_SETS:
-        raise SystemExit(f"eye-orbit material-curve: unknown parameter set {args.parameter_set!r}; "
-                         f"known: {', '.join(sorted(MUSCLE_PARAMETER_SETS))}")
-    if not 0.0 <= args.activation:
-        raise SystemExit(f"eye-orbit material-curve: --activation must be >= 0, got {args.activation}")
+    from .config import ConfigError, load
+    from .materials import muscle_from_set
+    from .model import activation_to_wa
+    try:
+        cfg = load(args.parameter_set)["muscle"]
+    except ConfigError as e:
+        raise SystemExit(f"eye-orbit material-curve: {e}")
+    if not 0.0 <= args.activation <= 1.0:
+        raise SystemExit(f"eye-orbit material-curve: --activation must be in [0, 1], got {args.activation}")
     mat = muscle_from_set(args.parameter_set)
-    rows = [(float(lam), float(mat.uniaxial_nominal_stress(lam, args.activation))) for lam in args.stretch]
-    print(f"# muscle law, parameter set {args.parameter_set}, activation w_a = {args.activation:g}")
+    w_a = activation_to_wa(args.activation, cfg)
+    rows = [(float(lam), float(mat.uniaxial_nominal_stress(lam, w_a))) for lam in args.stretch]
+    print(f"# muscle law, parameter set {args.parameter_set}, activation {args.activation:g} (w_a = {w_a:.6g})")
     print(f"# {'stretch':>10} {'P_fibre_Pa':>16}")
     for lam, P in rows:
         print(f"{lam:12.6f} {P:16.8g}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"parameter_set": args.parameter_set, "activation": args.activation,
+            json.dump({"parameter_set": args.parameter_set, "activation": args.activation, "w_a": w_a,
                        "stretch": [r[0] for r in rows], "nominal_stress_Pa": [r[1] for r in rows]}, f, indent=1)
     if args.plot:
         import matplotlib
@@ -99,12 +104,115 @@ def _mesh(args):
     return 0
 
 
+def _status(prefix):
+    t0 = time.perf_counter()
+
+    def report(k, n=None):
+        tail = f"{k}/{n}" if n else f"{k}"
+        print(f"  {prefix} {tail}  ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    return report
+
+
+def _experiment(args):
+    import os
+    from . import eye_geometry
+    from .config import ConfigError
+    from .model import EyeModel
+    try:
+        mesh = eye_geometry.load(args.model)
+        model = EyeModel(mesh, args.parameter_set)
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"eye-orbit experiment: {e}")
+    os.makedirs(args.out, exist_ok=True)
+    meta = {"experiment": args.name, "model": args.model, "parameter_set": args.parameter_set,
+            "elements": mesh.n_elements, "dofs": model.problem.n_dofs}
+    print(f"eye-orbit experiment {args.name}: model {args.model} ({mesh.n_elements} tets), "
+          f"parameter set {args.parameter_set}", flush=True)
+    if args.name == "rest":
+        from .experiments import rest
+        result, _ = rest.run(model, progress=_status("static solve"))
+        result = {**meta, **result}
+        print(f"  tensions (N): " + ", ".join(f"{k} {v:.4f}" for k, v in result["muscle_tension_N"].items()))
+        print(f"  gaze (deg, yaw/pitch/roll): " + ", ".join(f"{v:.4f}" for v in result["gaze_deg"]))
+        print(f"  targets: {result['meets_targets']}")
+    else:
+        from .experiments import forced_duction
+        result = dict(meta)
+        for side in ("nasal", "temporal"):
+            r = forced_duction.run(model, side, progress=_status(f"{side} load step"))
+            result[f"stiffness_{side}_Nmm_per_deg"] = r["stiffness_Nmm_per_deg"]
+            result[side] = r
+            print(f"  {side}: {r['rotation_deg']:.3f} deg under {r['torque_Nmm']:.3f} N*mm -> "
+                  f"{r['stiffness_Nmm_per_deg']:.4f} N*mm/deg")
+        result["collins_1981_Nmm_per_deg"] = {"nasal": [0.090, 0.192], "temporal": [0.087, 0.135]}
+        result["within_collins"] = {
+            side: bool(lo <= result[f"stiffness_{side}_Nmm_per_deg"] <= hi)
+            for side, (lo, hi) in result["collins_1981_Nmm_per_deg"].items()}
+        _plot_forced_duction(result, os.path.join(args.out, "forced-duction.png"))
+    path = os.path.join(args.out, f"{args.name}.json")
+    with open(path, "w") as f:
+        json.dump(result, f, indent=1)
+    print(f"  wrote {path}")
+    return 0
+
+
+def _plot_forced_duction(result, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for side in ("nasal", "temporal"):
+        c = result[side]["force_rotation_curve"]
+        ax.plot([abs(p["rotation_deg"]) for p in c], [p["force_N"] * 1e3 for p in c], "o-", label=side)
+    ax.set_xlabel("rotation (deg)")
+    ax.set_ylabel("limbal force (mN)")
+    ax.set_title(f"forced duction, {result['model']} / {result['parameter_set']}")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _fit_passive(args):
+    from .fitting import fit_passive, plot_fit, read_length_tension
+    try:
+        lam, force = read_length_tension(args.data)
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"eye-orbit fit-passive: {e}")
+    if not args.area_mm2 > 0:
+        raise SystemExit(f"eye-orbit fit-passive: --area-mm2 must be > 0, got {args.area_mm2}")
+    fixed = {}
+    for item in args.fix or []:
+        try:
+            k, v = item.split("=")
+            fixed[k] = float(v)
+        except ValueError:
+            raise SystemExit(f"eye-orbit fit-passive: --fix takes NAME=VALUE, got {item!r}")
+    try:
+        fit = fit_passive(lam, force, args.area_mm2 * 1e-6, fixed=fixed)
+    except ValueError as e:
+        raise SystemExit(f"eye-orbit fit-passive: {e}")
+    print(f"# passive fit of {len(lam)} points, reference cross-section {args.area_mm2:g} mm^2")
+    for k, v in fit.params.items():
+        print(f"  {k:6s} = {v:.6g} +- {fit.std_errors[k]:.2g}" + ("  (fixed)" if k in fixed else ""))
+    print(f"  rms residual {fit.rms_residual_N * 1e3:.4g} mN")
+    if args.plot:
+        plot_fit(fit, args.plot)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"params": fit.params, "std_errors": fit.std_errors, "rms_residual_N": fit.rms_residual_N,
+                       "area_m2": fit.area}, f, indent=1)
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="eye-orbit", description="Finite-element eye orbit: offline tools.")
     sub = p.add_subparsers(dest="command", required=True)
     mc = sub.add_parser("material-curve", help="uniaxial fibre stress of the muscle law")
     mc.add_argument("--parameter-set", default="seed")
-    mc.add_argument("--activation", type=float, default=0.0, help="w_a (seed) or activation")
+    mc.add_argument("--activation", type=float, default=0.0,
+                    help="activation in [0, 1]: w_a itself for seed, mapped to w_a for calibrated")
     mc.add_argument("--stretch", type=_range, default=_range("0.9:1.3:0.05"), help="START:STOP:STEP")
     mc.add_argument("--json", help="also write the curve to this JSON file")
     mc.add_argument("--plot", help="also plot the curve to this PNG file")
@@ -119,6 +227,19 @@ def build_parser():
     me.add_argument("--eye", choices=["left", "right"], default="left")
     me.add_argument("--out", required=True, help="output file, .npz or .vtu")
     me.set_defaults(func=_mesh)
+    ex = sub.add_parser("experiment", help="run an experiment on the eye model")
+    ex.add_argument("name", choices=["rest", "forced-duction"])
+    ex.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
+    ex.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
+    ex.add_argument("--out", required=True, help="output directory")
+    ex.set_defaults(func=_experiment)
+    fp = sub.add_parser("fit-passive", help="fit the passive muscle law to length-tension data")
+    fp.add_argument("data", help="CSV with columns stretch, force_N")
+    fp.add_argument("--area-mm2", type=float, default=15.0, help="reference cross-section, mm^2")
+    fp.add_argument("--fix", action="append", help="hold a parameter, e.g. --fix beta=1")
+    fp.add_argument("--plot", help="PNG of data and fit")
+    fp.add_argument("--json", help="write the fitted parameters here")
+    fp.set_defaults(func=_fit_passive)
     return p
 
 

@@ -6,18 +6,13 @@ the averaged-nodal-volume tetrahedron of Bonet & Burton 1998), and an optional
 Kelvin-Voigt viscosity. The FE assembly and the user tools (material curves,
 fits) call the same kernels.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from . import material_kernels as mk
 
 VOLUMETRIC_MODES = ("element", "nodal")
-
-# The constants printed in the seed paper (Karami & Eghtesad, after Ehret et al. 2011).
-MUSCLE_PARAMETER_SETS = {
-    "seed": {"mu": 17.92, "alpha": 15.0, "beta": 1.0, "w0": 0.7866},
-}
 
 
 @dataclass(frozen=True)
@@ -84,9 +79,15 @@ def muscle(mu, alpha, beta, w0, kappa=1000.0, density=1060.0, volumetric="elemen
 
 
 def muscle_from_set(set_name, **kwargs):
-    if set_name not in MUSCLE_PARAMETER_SETS:
-        raise KeyError(f"unknown muscle parameter set {set_name!r}; known: {sorted(MUSCLE_PARAMETER_SETS)}")
-    return muscle(**MUSCLE_PARAMETER_SETS[set_name], **kwargs)
+    """The muscle law of a parameter set (config/<set_name>.yaml): mu, alpha, beta, w0, kappa, density."""
+    from . import config
+    try:
+        m = config.load(set_name)["muscle"]
+    except config.ConfigError as e:
+        raise KeyError(f"muscle parameter set {set_name!r}: {e}") from None
+    args = dict(mu=m["mu"], alpha=m["alpha"], beta=m["beta"], w0=m["w0"], kappa=m["kappa"], density=m["density"])
+    args.update(kwargs)
+    return muscle(**args)
 
 
 def neo_hooke(shear_modulus, bulk_modulus, density=1000.0, volumetric="nodal", viscosity=0.0, name="neo-Hooke"):

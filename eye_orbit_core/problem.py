@@ -113,7 +113,13 @@ class Problem:
         in reference coordinates (it moves with the body)."""
         b = self.body_index(body) if isinstance(body, str) else body
         off = None if point is None else np.asarray(point, float) - self.bodies[b].centre
-        self._body_forces.append((b, _as_fn(force, (3,)), off))
+        load = (b, _as_fn(force, (3,)), off)
+        self._body_forces.append(load)
+        return load
+
+    def remove_body_force(self, load):
+        """Remove a force added by add_body_force (pass what it returned)."""
+        self._body_forces = [x for x in self._body_forces if x is not load]
 
     def add_body_torque(self, body, torque):
         """Torque (N m, spatial frame) on a body."""

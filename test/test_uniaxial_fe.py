@@ -101,7 +101,8 @@ def test_material_curve_cli_entry_point(tmp_path):
     (["--stretch", "0.9:1.1:0"], "STEP > 0"),
     (["--stretch", "abc"], "START:STOP:STEP"),
     (["--parameter-set", "nonexistent"], "unknown parameter set 'nonexistent'"),
-    (["--activation", "-0.1"], "--activation must be >= 0"),
+    (["--activation", "-0.1"], "--activation must be in [0, 1]"),
+    (["--activation", "1.5"], "--activation must be in [0, 1]"),
 ])
 def test_material_curve_cli_bad_arguments(tmp_path, args, message):
     p = run_cli("material-curve", *args, "--json", str(tmp_path / "x.json"))

@@ -1,0 +1,1 @@
+"""Experiments on the eye model, each a function returning a JSON-ready dict."""

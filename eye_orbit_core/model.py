@@ -1,0 +1,142 @@
+"""The eye orbit model: an eye mesh + a parameter set -> an FE problem with muscles to drive.
+
+Regions expected in the mesh: one per muscle (LR, MR, SR, IR; SO, IO if present), the
+intraconal and extraconal fat, and contact layers (any region whose name ends in
+"_contact"). Node sets: globe_surface (carried by the rigid globe), orbit_wall (fixed
+bone), <muscle>_origin (fixed at the annulus of Zinn) and <muscle>_insertion.
+"""
+import numpy as np
+from scipy.special import lambertw
+
+from . import config as config_mod
+from .assembly import Assembler
+from .gaze import gaze
+from .materials import muscle as muscle_material, neo_hooke_from_E_nu
+from .problem import Problem
+from .rigid import RigidBody
+
+MUSCLE_NAMES = ("LR", "MR", "SR", "IR", "SO", "IO")
+
+
+def muscles_in(mesh):
+    """Muscle names present in a mesh, in the canonical order."""
+    return [m for m in MUSCLE_NAMES if m in mesh.region_names]
+
+
+def activation_to_wa(a, muscle_cfg):
+    """Map a physiological activation a in [0, 1] to the law's w_a.
+
+    identity: w_a = a (the seed set). max_active_stress: w_a is the exact inverse of the
+    law at the resting fibre length, P(1, w_a) - P(1, 0) = a * sigma_max, where
+    P(1, w) = mu/2 [(1 - w0 + w) exp(alpha w) - (1 - w0)], so with c = 1 - w0 and
+    y = c + 2 a sigma_max / mu: w_a = W(alpha y exp(alpha c)) / alpha - c (Lambert W).
+    """
+    a = float(a)
+    if muscle_cfg["activation_mapping"] == "identity":
+        return a
+    mu, alpha, w0 = muscle_cfg["mu"], muscle_cfg["alpha"], muscle_cfg["w0"]
+    c = 1.0 - w0
+    y = c + 2.0 * a * muscle_cfg["max_active_stress"] / mu
+    return float(np.real(lambertw(alpha * y * np.exp(alpha * c)))) / alpha - c
+
+
+class EyeModel:
+    MUSCLE_VOLUMETRIC = "nodal"  # averaged nodal volumes: the bent muscle bands do not lock
+    SECTION_GAP = 2.5e-3  # m: where muscle tension is measured, from the globe surface (see __init__)
+
+    def __init__(self, mesh, parameters, gravity=None):
+        """mesh: eye Mesh; parameters: a validated config dict or a set name/path."""
+        self.cfg = config_mod.load(parameters) if isinstance(parameters, str) else parameters
+        self.mesh = mesh
+        self.muscles = muscles_in(mesh)
+        if not self.muscles:
+            raise ValueError("the mesh has no muscle regions")
+        # the lateral rectus inserts on the subject's left (+y) of a left eye
+        lat = mesh.nodes[mesh.node_sets["LR_insertion"]].mean(axis=0)[1] if "LR" in self.muscles else 1.0
+        self.eye = "left" if lat > 0 else "right"
+        missing = set(self.cfg["muscle"]["pretension"]) ^ set(self.muscles)
+        if missing:
+            raise ValueError(f"pretension is given for {sorted(self.cfg['muscle']['pretension'])} but the "
+                             f"mesh has muscles {self.muscles}")
+        mc = self.cfg["muscle"]
+        mats = {}
+        self.muscle_materials = {}
+        for m in self.muscles:
+            mats[m] = muscle_material(mc["mu"], mc["alpha"], mc["beta"], mc["w0"], kappa=mc["kappa"],
+                                      density=mc["density"], viscosity=mc["viscosity"],
+                                      volumetric=self.MUSCLE_VOLUMETRIC, name=m)
+            self.muscle_materials[m] = mats[m]
+        for region in mesh.region_names:
+            if region in mats:
+                continue
+            if region.endswith("_fat"):
+                t = self.cfg["fat"][region[:-4]]
+            elif region.endswith("_contact"):
+                t = self.cfg["contact"]
+            else:
+                raise ValueError(f"region {region!r} is neither a muscle, a fat nor a contact region")
+            mats[region] = neo_hooke_from_E_nu(t["E"], t["nu"], density=t["density"], volumetric="nodal",
+                                               viscosity=t["viscosity"], name=region)
+        self.problem = Problem(mesh, mats, gravity=gravity,
+                               mass_damping=self.cfg["dynamics"]["mass_damping"])
+        fixed = [mesh.node_sets["orbit_wall"]] + [mesh.node_sets[f"{m}_origin"] for m in self.muscles]
+        self.problem.fix(np.unique(np.concatenate(fixed)))
+        g = self.cfg["globe"]
+        self.globe = RigidBody.sphere("globe", mesh.node_sets["globe_surface"], g["radius"], g["density"])
+        self.problem.add_rigid_body(self.globe)
+        self.activation = {m: 0.0 for m in self.muscles}  # physiological activation (or w_a for seed)
+        self.activation_path = None  # optional t -> {muscle: activation}, overrides `activation`
+        for m in self.muscles:
+            self.problem.set_activation(m, lambda t, m=m: self.w_a(m, t))
+        self.problem.finalize()
+        # Muscle tension: the force the rest of the muscle exerts, across a section, on its part
+        # wrapping the globe (reference nodes within SECTION_GAP of the globe surface). The
+        # elements inside that part add nothing to the sum (each element's node forces sum to zero),
+        # so the sum over its nodes of the muscle's own internal forces is the section force.
+        self._muscle_asm = {m: Assembler(mesh, {m: mats[m]}) for m in self.muscles}
+        r = np.linalg.norm(mesh.nodes - self.globe.centre, axis=1)
+        self._distal = {}
+        for m in self.muscles:
+            nodes = np.unique(self._muscle_asm[m].tets)
+            self._distal[m] = nodes[r[nodes] < self.cfg["globe"]["radius"] + self.SECTION_GAP]
+
+    def w_a(self, m, t=None):
+        a = self.activation_path(t)[m] if (self.activation_path is not None and t is not None) \
+            else self.activation[m]
+        return activation_to_wa(a, self.cfg["muscle"])
+
+    def muscle_area(self, m):
+        """Mean reference cross-section (m^2): volume over the origin-insertion distance, x1.1 for
+        the path's bend and arc of contact (an estimate, used for starting values)."""
+        asm = self._muscle_asm[m]
+        o = self.mesh.nodes[self.mesh.node_sets[f"{m}_origin"]].mean(axis=0)
+        i = self.mesh.nodes[self.mesh.node_sets[f"{m}_insertion"]].mean(axis=0)
+        return float(asm.V0.sum() / (1.1 * np.linalg.norm(i - o)))
+
+    def set_activations(self, values):
+        for m, a in values.items():
+            if m not in self.activation:
+                raise KeyError(f"unknown muscle {m!r}; muscles are {self.muscles}")
+            self.activation[m] = float(a)
+
+    # ------------------------------------------------------------------ outputs
+    def muscle_forces(self, state):
+        """Force vector (N) each muscle pulls its globe-wrapping part with: its tension."""
+        u, _, _ = self.problem.node_fields(state, dynamic=False)
+        out = {}
+        z = np.zeros_like(u)
+        for m in self.muscles:
+            asm = self._muscle_asm[m]
+            asm.activation[:] = self.w_a(m)
+            f, _, _ = asm.assemble(u, z, z, want_K=False)
+            out[m] = -f[self._distal[m]].sum(axis=0)
+        return out
+
+    def muscle_tensions(self, state):
+        return {m: float(np.linalg.norm(v)) for m, v in self.muscle_forces(state).items()}
+
+    def gaze(self, state):
+        return gaze(state.bodies[0].R)
+
+    def gaze_deg(self, state):
+        return np.degrees(self.gaze(state)["fick_rad"])
