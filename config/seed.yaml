@@ -8,7 +8,7 @@ muscle:
   alpha: 15.0             # printed
   beta: 1.0               # printed
   w0: 0.7866              # printed
-  kappa: 1000.0           # substitute: coupled-penalty exponent, bulk ~ mu (2 kappa + 1)/2 ~ 1e3 mu (reference_values.yaml)
+  kappa: 100.0            # coupled-penalty exponent: bulk ~ mu (2 kappa + 1)/2 ~ 100 mu; |J - 1| ~ ln(2p/mu)/(2 kappa) < 2 % (docs/model.md)
   density: 1870 kg/m^3    # printed (Lockwood-Cooke et al. 1999); ~1.8x skeletal muscle
   viscosity: 0 Pa s       # the paper ignores viscosity
   activation_mapping: identity   # seed: the topic's activation is the law's w_a itself

@@ -23,7 +23,7 @@ def stiffness(mesh, base, s, side="nasal"):
     c["muscle"]["mu"] *= s
     c["contact"]["E"] *= s
     model = EyeModel(mesh, c)
-    r = forced_duction.run(model, side, steps=2)
+    r = forced_duction.run(model, side, steps=10)
     return r["stiffness_Nmm_per_deg"]
 
 
@@ -32,7 +32,7 @@ def main(preset="paper"):
     base = config.load("calibrated")
     print(f"base: mu = {base['muscle']['mu']:g} Pa, contact E = {base['contact']['E']:g} Pa, "
           f"fat E = {base['fat']['intraconal']['E']:g} / {base['fat']['extraconal']['E']:g} Pa")
-    s0, s1 = 1.0, 0.3
+    s0, s1 = 1.0, 0.8  # secant start: the set as it is, and 20 % softer
     k0 = stiffness(mesh, base, s0)
     print(f"s = {s0:.4f}: nasal stiffness {k0:.4f} N*mm/deg", flush=True)
     for _ in range(8):

@@ -1,0 +1,35 @@
+# Physically consistent parameter set (physics.md section 3): the same laws as the seed set,
+# with values from measurements or calibrated against a stated target (docs/model.md).
+parameter_set: calibrated
+description: physiological densities, activation mapped through a maximal active stress, calibrated mu and fat
+muscle:
+  # calibrated: forced-duction nasal stiffness 0.115 N*mm/deg on the paper mesh, inside Collins et al. 1981
+  # (scripts/calibrate_forced_duction.py: 0.1817 x the seed constant read as kPa, 17.92 kPa; docs/model.md)
+  mu: 3.256 kPa
+  alpha: 15.0             # seed fit (Robinson 1969 length-tension data)
+  beta: 1.0               # seed fit
+  w0: 0.7866              # seed fit
+  kappa: 100.0            # coupled-penalty exponent: bulk ~ mu (2 kappa + 1)/2 ~ 100 mu; |J - 1| ~ ln(2p/mu)/(2 kappa) < 2 % (docs/model.md)
+  density: 1060 kg/m^3    # skeletal muscle (Leonard et al. 2021)
+  viscosity: 0 Pa s
+  # activation a in [0, 1] -> w_a: P(1, w_a) - P(1, 0) = a * max_active_stress (exact inverse, model.py)
+  activation_mapping: max_active_stress
+  # F_max ~ 1.2-1.6 N (upat model, Millard parameters) over ~14 mm^2 of cross-section
+  max_active_stress: 100 kPa
+  pretension: {LR: 80 mN, MR: 80 mN, SR: 80 mN, IR: 80 mN}   # Simonsz & Spekreijse 1996 (as seed)
+fat:
+  # E = 300 Pa: the seed paper's intraconal value and the low end of the measured range 0.3-3 kPa
+  # (reference_values.yaml: E ~ 3 G, G = 2 c10 = 290 Pa, Sci Rep 2024; Yoo et al. bovine fat)
+  intraconal: {E: 300 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 15 Pa s}
+  extraconal: {E: 300 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 15 Pa s}
+  # viscosity: the Delft pig-orbit damping 0.64e-3 N m s/rad read as a sphere turning in a viscous
+  # medium, eta = c / (8 pi a^3) = 15 Pa s (a = 12 mm)
+# calibrated together with mu (same factor, from 300 Pa): a soft layer that lets muscles and fat slide on the globe
+contact: {E: 54.5 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 5 Pa s}
+globe:
+  density: 1036 kg/m^3    # 7.5 g globe of the open eye models (upat)
+  radius: 12 mm
+dynamics:
+  mass_damping: 0 1/s
+  rho_inf: 0.8
+  dt: 1 ms

@@ -1,0 +1,90 @@
+"""The eye model on the coarse mesh: activation mapping, resting pretension, forced duction, CLI."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from eye_orbit_core import config, eye_geometry
+from eye_orbit_core.experiments import forced_duction, rest
+from eye_orbit_core.materials import muscle
+from eye_orbit_core.model import EyeModel, activation_to_wa
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return eye_geometry.load("coarse")
+
+
+@pytest.fixture(scope="module")
+def rest_result(coarse):
+    model = EyeModel(coarse, "calibrated")
+    result, state = rest.run(model)
+    return model, result, state
+
+
+def test_activation_mapping_is_the_exact_inverse_at_rest_length():
+    m = config.load("calibrated")["muscle"]
+    law = muscle(m["mu"], m["alpha"], m["beta"], m["w0"])
+    for a in (0.0, 0.05, 0.3, 1.0):
+        w = activation_to_wa(a, m)
+        active = law.uniaxial_nominal_stress(1.0, w) - law.uniaxial_nominal_stress(1.0, 0.0)
+        assert active == pytest.approx(a * m["max_active_stress"], rel=1e-12, abs=1e-9)
+    seed = config.load("seed")["muscle"]
+    assert activation_to_wa(0.37, seed) == 0.37
+
+
+def test_model_regions_and_constraints(coarse):
+    model = EyeModel(coarse, "calibrated")
+    assert model.muscles == ["LR", "MR", "SR", "IR"] and model.eye == "left"
+    pb = model.problem
+    assert pb.bodies[0].name == "globe"
+    assert pb.bodies[0].mass == pytest.approx(1036.0 * 4 / 3 * np.pi * 0.012 ** 3)
+    # the rigid globe carries exactly the globe-surface nodes
+    assert np.array_equal(pb.bodies[0].nodes, coarse.node_sets["globe_surface"])
+    with pytest.raises(ValueError, match="pretension is given for"):
+        cfg = config.load("calibrated")
+        cfg["muscle"]["pretension"] = {"LR": 0.08}
+        EyeModel(coarse, cfg)
+
+
+def test_rest_reaches_pretension_at_primary_gaze(rest_result):
+    model, r, state = rest_result
+    for m, err in r["tension_error_percent"].items():
+        assert abs(err) <= 5.0, f"{m} tension {r['muscle_tension_N'][m]:.4f} N ({err:+.2f} %)"
+    assert r["line_of_sight_error_deg"] <= 0.1
+    assert abs(r["gaze_deg"][0]) <= 0.1 and abs(r["gaze_deg"][1]) <= 0.1
+    # torsion is not controllable by the four recti: reported, and small
+    assert abs(r["gaze_deg"][2]) < 1.0
+    # established physically: the equilibrium is a converged static state with those activations
+    res, _, _ = model.problem.evaluate(state, dynamic=False, want_K=False)
+    assert np.linalg.norm(res) < 1e-6 * 0.08
+    assert all(0.0 < a < 0.5 for a in r["rest_activations"].values())
+
+
+def test_forced_duction_within_collins_1981(coarse):
+    model = EyeModel(coarse, "calibrated")
+    k = {}
+    for side, (lo, hi) in {"nasal": (0.090, 0.192), "temporal": (0.087, 0.135)}.items():
+        r = forced_duction.run(model, side, steps=4)
+        k[side] = r["stiffness_Nmm_per_deg"]
+        assert lo <= k[side] <= hi, f"{side} stiffness {k[side]:.4f} N*mm/deg outside Collins [{lo}, {hi}]"
+        # the eye turns toward the pulled side: nasal is -yaw for a left eye
+        assert np.sign(r["rotation_deg"]) == (-1 if side == "nasal" else 1)
+        rot = [p["rotation_deg"] for p in r["force_rotation_curve"]]
+        assert np.all(np.diff(np.abs(rot)) > 0), "rotation must grow with the force"
+
+
+def test_experiment_cli_writes_json(tmp_path):
+    exe = [sys.executable, "-m", "eye_orbit_core.cli"]
+    p = subprocess.run(exe + ["experiment", "forced-duction", "--model", "coarse", "--parameter-set",
+                              "calibrated", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    d = json.loads((tmp_path / "forced-duction.json").read_text())
+    assert d["stiffness_nasal_Nmm_per_deg"] > 0 and d["stiffness_temporal_Nmm_per_deg"] > 0
+    assert (tmp_path / "forced-duction.png").stat().st_size > 1000
+    assert "load step" in p.stderr  # progress is shown
+    bad = subprocess.run(exe + ["experiment", "rest", "--parameter-set", "nope", "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "unknown parameter set 'nope'" in bad.stderr
