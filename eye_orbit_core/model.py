@@ -95,6 +95,7 @@ class EyeModel:
         # so the sum over its nodes of the muscle's own internal forces is the section force.
         self._muscle_asm = {m: Assembler(mesh, {m: mats[m]}) for m in self.muscles}
         r = np.linalg.norm(mesh.nodes - self.globe.centre, axis=1)
+        self.path_length0 = self._reference_path_lengths()
         self._distal = {}
         for m in self.muscles:
             nodes = np.unique(self._muscle_asm[m].tets)
@@ -106,12 +107,35 @@ class EyeModel:
         return activation_to_wa(a, self.cfg["muscle"])
 
     def muscle_area(self, m):
-        """Mean reference cross-section (m^2): volume over the origin-insertion distance, x1.1 for
-        the path's bend and arc of contact (an estimate, used for starting values)."""
-        asm = self._muscle_asm[m]
-        o = self.mesh.nodes[self.mesh.node_sets[f"{m}_origin"]].mean(axis=0)
-        i = self.mesh.nodes[self.mesh.node_sets[f"{m}_insertion"]].mean(axis=0)
-        return float(asm.V0.sum() / (1.1 * np.linalg.norm(i - o)))
+        """Mean reference cross-section (m^2): muscle volume over its reference path length."""
+        return float(self._muscle_asm[m].V0.sum() / self.path_length0[m])
+
+    def _reference_path_lengths(self):
+        """Reference path lengths (m): the generator's origin-pulley-tangent-arc-insertion paths
+        for the anatomical muscles; the origin-insertion distance for any other."""
+        from . import eye_geometry
+        known = [m for m in self.muscles if m in eye_geometry.MUSCLES]
+        paths = eye_geometry.muscle_paths(eye=self.eye, muscles=known) if known else {}
+        out = {}
+        for m in self.muscles:
+            if m in paths:
+                out[m] = float(paths[m].length)
+            else:
+                o = self.mesh.nodes[self.mesh.node_sets[f"{m}_origin"]].mean(axis=0)
+                i = self.mesh.nodes[self.mesh.node_sets[f"{m}_insertion"]].mean(axis=0)
+                out[m] = float(np.linalg.norm(i - o))
+        return out
+
+    def muscle_lengths(self, state):
+        """Current path length (m) of each muscle: reference length x volume-mean fibre stretch."""
+        u, _, _ = self.problem.node_fields(state, dynamic=False)
+        out = {}
+        for m in self.muscles:
+            asm = self._muscle_asm[m]
+            F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
+            stretch = np.linalg.norm(np.einsum("miJ,mJ->mi", F, asm.fibre), axis=1)
+            out[m] = float(self.path_length0[m] * np.sum(stretch * asm.V0) / asm.V0.sum())
+        return out
 
     def set_activations(self, values):
         for m, a in values.items():

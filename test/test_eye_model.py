@@ -74,6 +74,12 @@ def test_forced_duction_within_collins_1981(coarse):
         assert np.sign(r["rotation_deg"]) == (-1 if side == "nasal" else 1)
         rot = [p["rotation_deg"] for p in r["force_rotation_curve"]]
         assert np.all(np.diff(np.abs(rot)) > 0), "rotation must grow with the force"
+        # the antagonist lengthens and the agonist shortens, by about r * angle (12 mm lever)
+        dl = r["muscle_length_change_mm"]
+        stretched, slack = ("LR", "MR") if side == "nasal" else ("MR", "LR")
+        arc = 12.0 * np.radians(abs(r["rotation_deg"]))
+        assert 0.3 * arc < dl[stretched] < 1.5 * arc, (side, dl, arc)
+        assert -1.5 * arc < dl[slack] < -0.3 * arc, (side, dl, arc)
 
 
 def test_experiment_cli_writes_json(tmp_path):

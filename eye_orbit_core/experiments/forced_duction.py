@@ -62,6 +62,8 @@ def run(model, side, force=0.2, steps=10, progress=None):
         "rotation_deg": rotation,
         "stiffness_Nmm_per_deg": float(abs(torque * 1e3 / rotation)) if rotation else float("inf"),
         "final_gaze_deg": [float(v) for v in np.degrees(model.gaze(s)["fick_rad"])],
+        "muscle_length_change_mm": {m: (L - model.path_length0[m]) * 1e3
+                                    for m, L in model.muscle_lengths(s).items()},
         "force_rotation_curve": [{"force_N": f, "rotation_deg": r} for f, r in curve],
         "newton_iterations": sum(st.iterations for _, st in solver.history),
         "wall_time_s": time.perf_counter() - t0,
