@@ -62,7 +62,9 @@ class Assembler:
             self.eta[sel] = mat.viscosity
             self.nodal_vol[sel] = mat.volumetric == "nodal"
         self.fibre = np.ascontiguousarray(mesh.fibres[self.elements])
-        needs = np.isin(self.code, [0])
+        needs = np.zeros(m, bool)
+        for rid in np.unique(self.region_of):
+            needs[self.region_of == rid] = self.materials[inv[rid]].has_fibres
         norms = np.linalg.norm(self.fibre, axis=1)
         if np.any(needs & (np.abs(norms - 1.0) > 1e-6)):
             raise ValueError("fibre directions must be unit vectors in every muscle element")

@@ -151,7 +151,8 @@ class StaticSolver:
         t0 = state.t
         dt = dt_nominal = (t_end - t0) / steps
         t, cuts = t0, 0
-        with one_blas_thread():
+        # overflowing trial states (an inverted element) are rejected by the line search: no warnings
+        with one_blas_thread(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             while True:
                 t_next = t_end if (dt == 0 or t + dt >= t_end - 1e-12 * abs(dt)) else t + dt
                 trial = state.copy()
@@ -223,7 +224,8 @@ class GeneralizedAlpha:
         """One step of size h; on Newton failure, the step is done as two half steps
         (recursively, at most max_cuts levels). Returns the new state."""
         self.last_stats = []
-        with one_blas_thread():
+        # overflowing trial states (an inverted element) are rejected by the line search: no warnings
+        with one_blas_thread(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             return self._advance(state, h, 0)
 
     def _advance(self, state, h, depth):
