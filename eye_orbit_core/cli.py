@@ -128,9 +128,12 @@ def _experiment(args):
             "elements": mesh.n_elements, "dofs": model.problem.n_dofs}
     print(f"eye-orbit experiment {args.name}: model {args.model} ({mesh.n_elements} tets), "
           f"parameter set {args.parameter_set}", flush=True)
+    from .export import SeriesWriter
     if args.name == "rest":
         from .experiments import rest
-        result, _ = rest.run(model, progress=_status("static solve"))
+        result, state = rest.run(model, progress=_status("static solve"))
+        with SeriesWriter(os.path.join(args.out, "rest.xdmf"), model.problem) as w:
+            w.write(state)
         result = {**meta, **result}
         print(f"  tensions (N): " + ", ".join(f"{k} {v:.4f}" for k, v in result["muscle_tension_N"].items()))
         print(f"  gaze (deg, yaw/pitch/roll): " + ", ".join(f"{v:.4f}" for v in result["gaze_deg"]))
@@ -139,7 +142,8 @@ def _experiment(args):
         from .experiments import forced_duction
         result = dict(meta)
         for side in ("nasal", "temporal"):
-            r = forced_duction.run(model, side, progress=_status(f"{side} load step"))
+            with SeriesWriter(os.path.join(args.out, f"forced-duction-{side}.xdmf"), model.problem) as w:
+                r = forced_duction.run(model, side, progress=_status(f"{side} load step"), writer=w)
             result[f"stiffness_{side}_Nmm_per_deg"] = r["stiffness_Nmm_per_deg"]
             result[side] = r
             print(f"  {side}: {r['rotation_deg']:.3f} deg under {r['torque_Nmm']:.3f} N*mm -> "
@@ -152,7 +156,7 @@ def _experiment(args):
     path = os.path.join(args.out, f"{args.name}.json")
     with open(path, "w") as f:
         json.dump(result, f, indent=1)
-    print(f"  wrote {path}")
+    print(f"  wrote {path} (and .xdmf/.h5 result series for ParaView)")
     return 0
 
 

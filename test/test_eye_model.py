@@ -82,7 +82,8 @@ def test_forced_duction_within_collins_1981(coarse):
         assert -1.5 * arc < dl[slack] < -0.3 * arc, (side, dl, arc)
 
 
-def test_experiment_cli_writes_json(tmp_path):
+def test_experiment_cli_writes_json(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # meshio's reader opens the .h5 relative to the working directory
     exe = [sys.executable, "-m", "eye_orbit_core.cli"]
     p = subprocess.run(exe + ["experiment", "forced-duction", "--model", "coarse", "--parameter-set",
                               "calibrated", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
@@ -90,6 +91,9 @@ def test_experiment_cli_writes_json(tmp_path):
     d = json.loads((tmp_path / "forced-duction.json").read_text())
     assert d["stiffness_nasal_Nmm_per_deg"] > 0 and d["stiffness_temporal_Nmm_per_deg"] > 0
     assert (tmp_path / "forced-duction.png").stat().st_size > 1000
+    import meshio
+    with meshio.xdmf.TimeSeriesReader(str(tmp_path / "forced-duction-nasal.xdmf")) as r:
+        assert r.num_steps == 10
     assert "load step" in p.stderr  # progress is shown
     bad = subprocess.run(exe + ["experiment", "rest", "--parameter-set", "nope", "--out", str(tmp_path)],
                          capture_output=True, text=True)

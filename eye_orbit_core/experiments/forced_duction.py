@@ -30,8 +30,9 @@ def limbus_point_and_direction(model, side):
     return p, t
 
 
-def run(model, side, force=0.2, steps=10, progress=None):
-    """Apply `force` (N) in `steps` load steps; returns the stiffness and the force-rotation curve."""
+def run(model, side, force=0.2, steps=10, progress=None, writer=None):
+    """Apply `force` (N) in `steps` load steps; returns the stiffness and the force-rotation curve.
+    writer: an export.SeriesWriter receiving every load step (pseudo-time = load fraction)."""
     if side not in ("nasal", "temporal"):
         raise ValueError(f"side must be 'nasal' or 'temporal', got {side!r}")
     t0 = time.perf_counter()
@@ -47,6 +48,8 @@ def run(model, side, force=0.2, steps=10, progress=None):
         for k in range(1, steps + 1):
             s = solver.solve(s, k / steps, steps=1)
             curve.append((force * k / steps, float(np.degrees(model.gaze(s)["fick_rad"][0]))))
+            if writer is not None:
+                writer.write(s)
             if progress:
                 progress(k, steps)
     finally:
