@@ -7,20 +7,33 @@ displacement (m). Cell data: region id, activation w_a, fibre direction, Cauchy 
 import meshio
 import numpy as np
 
-from .material_kernels import full_stress
+from .material_kernels import element_part, full_stress, volumetric
 
 
 def cauchy_stress(problem, state):
-    """Cauchy stress (m, 3, 3) of the assembled elements at a state (elastic part, element J)."""
+    """Cauchy stress (m, 3, 3) of the assembled elements at a state (elastic part), with the
+    pressure of averaged-nodal-volume materials taken from their nodal volumes, as in the FE."""
     asm = problem.assembler
     asm.activation = problem.activation_at(state.t)
     u, _, _ = problem.node_fields(state, dynamic=False)
     ue = u[asm.tets]  # (m, 4, 3)
     F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", ue, asm.dN)
+    J = np.linalg.det(F)
+    pbar = np.zeros(len(F))
+    if len(asm.nv_elems):
+        q = asm.nv_elems
+        Jg = np.bincount(asm.corner_g.ravel(), np.repeat(asm.V0[q] * J[q] / 4.0, 4), len(asm.gV)) / asm.gV
+        dU = np.array([volumetric(c, p, j)[1] for c, p, j in zip(asm.gcode, asm.gparams, Jg)])
+        pbar[q] = dU[asm.corner_g].mean(axis=1)
     sigma = np.empty_like(F)
     for e in range(len(F)):
-        _, P, _ = full_stress(asm.code[e], asm.params[e], F[e], asm.fibre[e], asm.activation[e], False)
-        sigma[e] = P @ F[e].T / np.linalg.det(F[e])
+        args = (asm.code[e], asm.params[e], F[e], asm.fibre[e], asm.activation[e], False)
+        if asm.nodal_vol[e]:
+            _, P, _ = element_part(*args)
+            P = P + pbar[e] * J[e] * np.linalg.inv(F[e]).T  # p dJ/dF = p cof F
+        else:
+            _, P, _ = full_stress(*args)
+        sigma[e] = P @ F[e].T / J[e]
     return sigma
 
 

@@ -1,6 +1,7 @@
 """XDMF time series that ParaView opens: read back with meshio and check the fields."""
 import meshio
 import numpy as np
+import pytest
 
 from eye_orbit_core.export import SeriesWriter, cauchy_stress, von_mises
 from eye_orbit_core.integrators import StaticSolver
@@ -9,10 +10,11 @@ from eye_orbit_core.mesh import box
 from eye_orbit_core.problem import Problem
 
 
-def test_series_round_trip_and_uniaxial_stress(tmp_path, monkeypatch):
+@pytest.mark.parametrize("volumetric", ["element", "nodal"])
+def test_series_round_trip_and_uniaxial_stress(tmp_path, monkeypatch, volumetric):
     monkeypatch.chdir(tmp_path)  # meshio's reader opens the .h5 relative to the working directory
     mesh = box(0.01, 0.01, 0.01, 2, 2, 2)
-    pb = Problem(mesh, {"all": neo_hooke_from_E_nu(1000.0, 0.3, volumetric="element")})
+    pb = Problem(mesh, {"all": neo_hooke_from_E_nu(1000.0, 0.3, volumetric=volumetric)})
     pb.fix(mesh.node_sets["xmin"], [0])
     pb.fix(mesh.node_sets["ymin"], [1])
     pb.fix(mesh.node_sets["zmin"], [2])
