@@ -62,10 +62,14 @@ class NewtonStats:
     stagnated: bool = False
 
 
-def newton(problem, state, evaluate, build, solver, settings, tag=None):
+def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=None):
     """Solve r(state) = 0. evaluate(state, want_K) -> (r, tangent data, info);
     build(state, dd) -> trial state for the correction dd. tag identifies the tangent's
     kind (e.g. the time step): a kept factorization is reused only for the same tag.
+    merit(state, info) -> potential energy whose gradient is r (statics with conservative
+    loads), or None: the line search then asks for sufficient decrease of that energy, which
+    a Newton direction with a positive definite tangent always allows; otherwise it asks for a
+    decrease of the residual norm, which stiffening materials often refuse to full steps.
 
     Returns (state, stats); raises ConvergenceError.
     """
@@ -93,12 +97,19 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None):
             raise ConvergenceError("linear solve gave a non-finite correction")
         alpha = 1.0
         want_K = not settings.reuse_tangent
+        pot = merit(state, info) if merit is not None else None
+        slope = float(r @ dd)  # directional derivative of the potential along dd
+        use_energy = pot is not None and np.isfinite(pot) and slope < 0
         while True:
             trial = build(state, alpha * dd)
             r_t, data_t, info_t = evaluate(trial, want_K)
             rn_t = np.linalg.norm(r_t)
-            if np.isfinite(rn_t) and (not settings.line_search or rn_t <= (1 - 1e-4 * alpha) * rn
-                                      or alpha <= settings.min_step):
+            if use_energy:
+                pot_t = merit(trial, info_t)
+                ok = np.isfinite(pot_t) and pot_t <= pot + 1e-4 * alpha * slope
+            else:
+                ok = rn_t <= (1 - 1e-4 * alpha) * rn
+            if np.isfinite(rn_t) and (not settings.line_search or ok or alpha <= settings.min_step):
                 break
             if alpha <= settings.min_step:
                 raise ConvergenceError("line search found no finite residual (an element inverted?)")
@@ -108,7 +119,7 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None):
         if settings.reuse_tangent:
             reuse = rn_t <= settings.reuse_ratio * rn
         rn_prev = rn
-        state, r, data, rn = trial, r_t, data_t, rn_t
+        state, r, data, rn, info = trial, r_t, data_t, rn_t, info_t
         total += alpha * dd
         inc = np.max(np.abs(alpha * dd)) if len(dd) else 0.0
         stats.iterations = it
@@ -160,7 +171,7 @@ class StaticSolver:
                 self._predict(trial, t_next)
                 try:
                     state, stats = newton(self.problem, trial, self._evaluate, self._build, self.solver,
-                                          self.settings, tag="static")
+                                          self.settings, tag="static", merit=self.problem.potential_energy)
                 except ConvergenceError:
                     cuts += 1
                     if cuts > self.max_cuts or dt == 0:

@@ -447,9 +447,23 @@ class Problem:
         return ke
 
     def external_work_potential(self, state):
-        """-f_ext . x for dead node loads and gravity (the potential of constant loads)."""
+        """Potential of the loads, -f_ext . u: dead node loads, tractions, gravity, and forces on
+        bodies (fixed spatial direction, at their point). None when a torque load is present
+        (a constant spatial torque has no potential under finite rotations)."""
+        if self._body_torques:
+            return None
         u, _, _ = self.node_fields(state, False)
         pot = -np.sum(self.external_node_forces(state.t) * u)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             pot -= b.mass * self.gravity @ bs.c
+        for bi, fn, off in self._body_forces:
+            bs = state.bodies[bi]
+            x = bs.c if off is None else bs.c + bs.R @ off - off
+            pot -= fn(state.t) @ x
         return pot
+
+    def potential_energy(self, state, info):
+        """Total potential (elastic energy + load potential) of a static state, or None when
+        the loads have no potential; info is what evaluate() returned for this state."""
+        ext = self.external_work_potential(state)
+        return None if ext is None else info["energy"] + ext
