@@ -66,7 +66,7 @@ def _demo(args):
           "(static rest, then generalized-alpha dynamics)", flush=True)
     s = muscle_block(duration=args.duration, dt=args.dt, progress=progress)
     keys = ["elements", "dofs", "load_N", "rest_stretch", "final_stretch", "shortening_mm",
-            "peak_shortening_velocity_mm_s", "final_muscle_tension_N", "steps", "dt_s",
+            "peak_shortening_velocity_mm_s", "final_elastic_end_force_N", "steps", "dt_s",
             "newton_iterations_mean", "newton_iterations_max", "static_solve_s", "wall_time_s",
             "wall_time_per_step_ms"]
     for k in keys:

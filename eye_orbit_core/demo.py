@@ -65,7 +65,9 @@ def muscle_block(length=0.02, width=0.004, cells=(10, 2, 2), mu=17.92e3, load=0.
     disp = np.array(disp)
     vel = np.array(vel)
     r, _, info = problem.evaluate(state, dynamic=False, want_K=False)
-    tension = float(info["node_forces"][end, 0].sum())  # elastic part of the end force
+    # the elastic part of the force at the plate; while the block still contracts, viscous stress
+    # and the plate's inertia make up the difference to the load
+    tension = float(info["node_forces"][end, 0].sum())
     return {
         "elements": mesh.n_elements,
         "dofs": problem.n_dofs,
@@ -73,7 +75,7 @@ def muscle_block(length=0.02, width=0.004, cells=(10, 2, 2), mu=17.92e3, load=0.
         "final_stretch": 1.0 + disp[-1] / length,
         "shortening_mm": (disp[0] - disp[-1]) * 1e3,
         "peak_shortening_velocity_mm_s": float(-vel.min() * 1e3),
-        "final_muscle_tension_N": tension,
+        "final_elastic_end_force_N": tension,
         "load_N": load,
         "steps": n_steps,
         "dt_s": dt,

@@ -61,7 +61,7 @@ def test_stretched_block_matches_uniaxial_law():
 
 def test_demo_contracts_against_its_load():
     s = muscle_block(duration=0.01, dt=1e-3)
-    for k in ("rest_stretch", "final_stretch", "shortening_mm", "final_muscle_tension_N", "wall_time_s"):
+    for k in ("rest_stretch", "final_stretch", "shortening_mm", "final_elastic_end_force_N", "wall_time_s"):
         assert np.isfinite(s[k]), f"{k} = {s[k]}"
     assert 0.9 < s["rest_stretch"] < 1.3, f"rest stretch {s['rest_stretch']}"
     assert s["final_stretch"] < s["rest_stretch"], f"no contraction: {s['rest_stretch']} -> {s['final_stretch']}"
