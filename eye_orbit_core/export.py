@@ -4,6 +4,9 @@ Cells are the assembled elements (the tissues; the rigid globe is not meshed). P
 displacement (m). Cell data: region id, activation w_a, fibre direction, Cauchy stress (Pa,
 3x3 flattened) and von Mises stress (Pa).
 """
+import contextlib
+import os
+
 import meshio
 import numpy as np
 
@@ -48,17 +51,24 @@ class SeriesWriter:
     def __init__(self, path, problem):
         self.problem = problem.finalize()
         asm = problem.assembler
-        self._writer = meshio.xdmf.TimeSeriesWriter(path)
+        path = os.path.abspath(path)
+        # meshio opens the .h5 beside the *working directory*, and the .xdmf refers to it by its
+        # bare name: open it from the output directory so the pair stays together
+        self._dir = os.path.dirname(path)
+        with contextlib.chdir(self._dir):
+            self._writer = meshio.xdmf.TimeSeriesWriter(path)
         self._points = problem.mesh.nodes
         self._cells = [("tetra", asm.tets)]
 
     def __enter__(self):
-        self._writer.__enter__()
-        self._writer.write_points_cells(self._points, self._cells)
+        with contextlib.chdir(self._dir):
+            self._writer.__enter__()
+            self._writer.write_points_cells(self._points, self._cells)
         return self
 
     def __exit__(self, *exc):
-        return self._writer.__exit__(*exc)
+        with contextlib.chdir(self._dir):
+            return self._writer.__exit__(*exc)
 
     def write(self, state):
         pb = self.problem
@@ -72,4 +82,5 @@ class SeriesWriter:
             "cauchy_stress": [sigma.reshape(-1, 9)],
             "von_mises": [von_mises(sigma)],
         }
-        self._writer.write_data(state.t, point_data={"displacement": u}, cell_data=cell)
+        with contextlib.chdir(self._dir):
+            self._writer.write_data(state.t, point_data={"displacement": u}, cell_data=cell)

@@ -12,7 +12,9 @@ from eye_orbit_core.problem import Problem
 
 @pytest.mark.parametrize("volumetric", ["element", "nodal"])
 def test_series_round_trip_and_uniaxial_stress(tmp_path, monkeypatch, volumetric):
-    monkeypatch.chdir(tmp_path)  # meshio's reader opens the .h5 relative to the working directory
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # writing from another working directory keeps .xdmf and .h5 together
     mesh = box(0.01, 0.01, 0.01, 2, 2, 2)
     pb = Problem(mesh, {"all": neo_hooke_from_E_nu(1000.0, 0.3, volumetric=volumetric)})
     pb.fix(mesh.node_sets["xmin"], [0])
@@ -28,6 +30,8 @@ def test_series_round_trip_and_uniaxial_stress(tmp_path, monkeypatch, volumetric
             s = solver.solve(s, t)
             states.append(s)
             w.write(s)
+    assert (tmp_path / "run.h5").exists() and not list(elsewhere.iterdir())
+    monkeypatch.chdir(tmp_path)  # meshio's reader opens the .h5 relative to the working directory
     with meshio.xdmf.TimeSeriesReader(str(path)) as r:
         points, cells = r.read_points_cells()
         assert np.allclose(points, mesh.nodes) and cells[0].data.shape == (48, 4)
