@@ -213,10 +213,6 @@ class Assembler:
                            self._patch_row_bounds(), blocks)
         return f, blocks, energy
 
-    def lumped_node_mass(self):
-        """Row sums of the consistent mass per node (kg), for diagnostics."""
-        return np.bincount(self.tets.ravel(), np.repeat(self.rho * self.V0 / 4.0, 4), self.mesh.n_nodes)
-
     def kinetic_energy(self, v):
         """1/2 v^T M v with the consistent mass, for a node velocity field (n, 3)."""
         ve = v[self.tets]  # (m, 4, 3)

@@ -135,8 +135,8 @@ def _experiment(args):
         with SeriesWriter(os.path.join(args.out, "rest.xdmf"), model.problem) as w:
             w.write(state)
         result = {**meta, **result}
-        print(f"  tensions (N): " + ", ".join(f"{k} {v:.4f}" for k, v in result["muscle_tension_N"].items()))
-        print(f"  gaze (deg, yaw/pitch/roll): " + ", ".join(f"{v:.4f}" for v in result["gaze_deg"]))
+        print("  tensions (N): " + ", ".join(f"{k} {v:.4f}" for k, v in result["muscle_tension_N"].items()))
+        print("  gaze (deg, yaw/pitch/roll): " + ", ".join(f"{v:.4f}" for v in result["gaze_deg"]))
         print(f"  targets: {result['meets_targets']}")
     else:
         from .experiments import forced_duction

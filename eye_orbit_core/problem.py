@@ -13,7 +13,7 @@ import scipy.sparse as sp
 
 from . import assembly_kernels as ak
 from .assembly import Assembler
-from .rigid import RigidBody, exp_so3, log_so3
+from .rigid import RigidBody, exp_so3
 
 
 def _as_fn(value, shape):
@@ -425,17 +425,6 @@ class Problem:
             d = self.body_dof0[i]
             bs.c = bs.c + dd[d:d + 3]
             bs.R = bs.R @ exp_so3(dd[d + 3:d + 6])
-
-    def difference(self, a, b):
-        """Reduced-DOF difference a - b of two configurations (rotations as log(R_b^T R_a))."""
-        d = np.zeros(self.n_dofs)
-        free = self.red >= 0
-        d[self.red[free]] = a.u[free] - b.u[free]
-        for i, (ba, bb) in enumerate(zip(a.bodies, b.bodies)):
-            k = self.body_dof0[i]
-            d[k:k + 3] = ba.c - bb.c
-            d[k + 3:k + 6] = log_so3(bb.R.T @ ba.R)
-        return d
 
     def kinetic_energy(self, state):
         _, v, _ = self.node_fields(state, True)

@@ -1,5 +1,4 @@
 """Parameter-set files: units, ranges, unknown and missing keys give errors naming file and key."""
-import copy
 
 import pytest
 import yaml

@@ -98,3 +98,14 @@ def test_experiment_cli_writes_json(tmp_path, monkeypatch):
     bad = subprocess.run(exe + ["experiment", "rest", "--parameter-set", "nope", "--out", str(tmp_path)],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "unknown parameter set 'nope'" in bad.stderr
+
+
+def test_gaze_conventions():
+    """REP-103 orbit frame: positive yaw looks left (+y), positive pitch looks down (-z)."""
+    from eye_orbit_core.gaze import fick_angles, fick_matrix, gaze
+    y, p, r = 0.3, -0.2, 0.1
+    assert np.allclose(fick_angles(fick_matrix(y, p, r)), [y, p, r])
+    assert gaze(fick_matrix(0.2, 0, 0))["line_of_sight"][1] > 0
+    assert gaze(fick_matrix(0, 0.2, 0))["line_of_sight"][2] < 0
+    q = gaze(fick_matrix(0.4, 0, 0))["quaternion_xyzw"]
+    assert np.allclose(q, [0, 0, np.sin(0.2), np.cos(0.2)])

@@ -1,6 +1,5 @@
 """The built-in MCAP recorder: rosbag2 conventions, exact round trips through two independent
 readers (mcap + mcap-ros2-support, and rosbags), crash safety and cost."""
-import json
 import math
 import os
 import shutil
@@ -410,3 +409,27 @@ def test_recording_cost(tmp_path):
               f"{1e3 * dt / 10.0:.1f} ms per simulated second at 200 Hz x 5 topics, "
               f"{rec.bytes_written / 1024:.0f} KiB")
         assert read_bag(rec.path, decode=False).message_count == n
+
+
+def test_signal_during_record_is_deferred(tmp_path):
+    """A signal that interrupts record() on the main thread closes the bag only after that
+    message is written, then reaches the previous handler."""
+    calls = []
+    old = signal.signal(signal.SIGUSR1, lambda s, f: calls.append(s))
+    try:
+        rec = Recorder(tmp_path / "deferred.mcap")
+        rec.install_signal_handlers(signals=(signal.SIGUSR1,))
+        rec.record("/clock", Clock(), 1)
+        rec._acquire()  # as if inside record()
+        rec._on_signal(signal.SIGUSR1, None)
+        assert not rec.closed and calls == []
+        rec._release()
+        assert rec.closed and calls == [signal.SIGUSR1]
+        assert signal.getsignal(signal.SIGUSR1) != rec._on_signal
+        os.kill(os.getpid(), signal.SIGUSR1)  # handled by the restored previous handler
+        time.sleep(0.05)
+        assert calls == [signal.SIGUSR1, signal.SIGUSR1]
+        b = read_bag(rec.path)
+        assert not b.truncated and len(b.topics["/clock"]) == 1
+    finally:
+        signal.signal(signal.SIGUSR1, old)

@@ -4,7 +4,7 @@ import pytest
 
 from conftest import uniaxial_closed_form
 from eye_orbit_core.demo import muscle_block
-from eye_orbit_core.integrators import NewtonSettings, StaticSolver
+from eye_orbit_core.integrators import StaticSolver
 from eye_orbit_core.materials import muscle
 from eye_orbit_core.mesh import box
 from eye_orbit_core.problem import Problem

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..integrators import NewtonSettings, StaticSolver
-from ..model import EyeModel, activation_to_wa
+from ..model import activation_to_wa
 
 TENSION_WEIGHT = 0.01  # fraction of the target
 GAZE_WEIGHT_DEG = 0.01
