@@ -20,10 +20,10 @@ _controller = None
 
 
 def one_blas_thread():
-    """Context pinning the BLAS pools to one thread inside time loops: the project rule,
-    and measured on 2 cores at ~16k DOFs, CHOLMOD's supernodal factorization gains
-    nothing from a second BLAS thread (docs/benchmarks.md). Only BLAS is limited, so the
-    numba kernels (OpenMP layer) keep their threads. The controller is built once:
+    """Context pinning the BLAS pools to one thread inside time loops: the project rule for
+    loops that run beside the ROS executor (on an idle machine a second thread would make the
+    factorization 16-27 % faster, docs/benchmarks.md). Only BLAS is limited, so the numba
+    kernels (OpenMP layer) keep their threads. The controller is built once:
     threadpool_limits() rescans the loaded libraries on every entry (about 1 ms).
     """
     global _controller
@@ -81,6 +81,7 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
     stats.residuals.append(rn)
     total = np.zeros_like(r)
     floor = 1e-6 * problem.length_scale
+    pot = None  # potential energy of `state`, carried over from the accepted trial
     if rn <= settings.atol + settings.rtol * max(np.linalg.norm(info["node_forces"]), 1e-300):
         return state, stats
     for it in range(1, settings.max_iterations + 1):
@@ -97,7 +98,8 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
             raise ConvergenceError("linear solve gave a non-finite correction")
         alpha = 1.0
         want_K = not settings.reuse_tangent
-        pot = merit(state, info) if merit is not None else None
+        if merit is not None and pot is None:
+            pot = merit(state, info)
         slope = float(r @ dd)  # directional derivative of the potential along dd
         use_energy = pot is not None and np.isfinite(pot) and slope < 0
         while True:
@@ -120,6 +122,7 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
             reuse = rn_t <= settings.reuse_ratio * rn
         rn_prev = rn
         state, r, data, rn, info = trial, r_t, data_t, rn_t, info_t
+        pot = pot_t if use_energy else None
         total += alpha * dd
         inc = np.max(np.abs(alpha * dd)) if len(dd) else 0.0
         stats.iterations = it

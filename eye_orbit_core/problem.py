@@ -245,11 +245,14 @@ class Problem:
         y = np.zeros_like(du)
         ak.block_matvec(self.assembler.block_rows, self.assembler.block_cols, blocks, du, y)
         r = np.zeros(self.n_dofs)
+        self._reduce_vector(y, self._node_targets(state), r)
+        return r
+
+    def _reduce_vector(self, y, Tn, r):
+        """r += T^T y for a node field y (n, 3): free components, and slaved nodes to their body."""
         r[self._free_red] += y[self._free_mask]  # each free component has its own DOF
-        Tn = self._node_targets(state)
         ak.reduce_slaved(y, np.zeros((0, 3, 3)), self.targets_idx, Tn, self.slaved_nodes, np.zeros(0, np.int64),
                          self.sl_rows[:0], self.sl_cols[:0], self.sl_pos[:0], r, np.zeros(0))
-        return r
 
     def _dirichlet_rates(self, t, h=1e-6):
         """Prescribed node velocity and acceleration (central differences of the functions).
@@ -352,10 +355,7 @@ class Problem:
             ak.reduce_slaved(net, blocks, self.targets_idx, Tn, self.slaved_nodes, self.sl_pairs, self.sl_rows,
                              self.sl_cols, self.sl_pos, r, data)
         else:
-            r[self._free_red] += net[self._free_mask]  # each free component has its own DOF
-            ak.reduce_slaved(net, np.zeros((0, 3, 3)), self.targets_idx, Tn, self.slaved_nodes,
-                             np.zeros(0, np.int64), self.sl_rows[:0], self.sl_cols[:0], self.sl_pos[:0], r,
-                             np.zeros(0))
+            self._reduce_vector(net, Tn, r)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             self._body_terms(i, b, bs, state, net, r, data, cM, cV, aM, dynamic, want_K)
         return r, data, {"energy": energy, "node_forces": f, "u": u}
@@ -435,13 +435,14 @@ class Problem:
             ke += 0.5 * b.mass * V @ V + 0.5 * W @ b.inertia @ W
         return ke
 
-    def external_work_potential(self, state):
+    def external_work_potential(self, state, u=None):
         """Potential of the loads, -f_ext . u: dead node loads, tractions, gravity, and forces on
         bodies (fixed spatial direction, at their point). None when a torque load is present
         (a constant spatial torque has no potential under finite rotations)."""
         if self._body_torques:
             return None
-        u, _, _ = self.node_fields(state, False)
+        if u is None:
+            u, _, _ = self.node_fields(state, False)
         pot = -np.sum(self.external_node_forces(state.t) * u)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             pot -= b.mass * self.gravity @ bs.c
@@ -454,5 +455,5 @@ class Problem:
     def potential_energy(self, state, info):
         """Total potential (elastic energy + load potential) of a static state, or None when
         the loads have no potential; info is what evaluate() returned for this state."""
-        ext = self.external_work_potential(state)
+        ext = self.external_work_potential(state, info["u"])
         return None if ext is None else info["energy"] + ext
