@@ -51,6 +51,9 @@ setup(
     entry_points={
         'console_scripts': [
             'eye-orbit = eye_orbit_core.cli:main',
+            'eye_dynamics = eye_orbit_ros.eye_dynamics:main',
+            'saccade_generator = eye_orbit_ros.saccade_generator:main',
+            'activation_player = eye_orbit_ros.activation_player:main',
         ],
     },
 )

@@ -1,0 +1,249 @@
+"""A running eye: model + resting equilibrium + implicit time stepping + the outputs a
+controller or eye head reads. What the ROS node, replay and the saccade experiments share,
+so that they step the same physics the same way (bit-for-bit, for replay).
+
+The resting equilibrium (rest.run: a Levenberg-Marquardt search over activations, ~30 s on
+the coarse mesh, minutes on the paper mesh) is cached on disk, keyed by a hash of the mesh,
+the parameter set and the eye; a cached rest is re-checked by one static solve.
+"""
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import config as config_mod
+from . import eye_geometry, units
+from .gaze import fick_angles, line_of_sight
+from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, StaticSolver
+from .model import EyeModel
+from .rigid import quaternion
+
+__all__ = ["Simulation", "StepReport", "ConvergenceError", "model_spec", "cache_dir"]
+
+
+def cache_dir():
+    """Where resting equilibria are kept: $EYE_ORBIT_CACHE, else ~/.cache/eye_orbit."""
+    return Path(os.environ.get("EYE_ORBIT_CACHE", Path.home() / ".cache" / "eye_orbit"))
+
+
+def model_spec(model):
+    """A model name ('coarse', 'paper') or a model YAML path -> dict(name, mesh, dt or None).
+
+    A model YAML holds `mesh:` (a preset or an .npz path, relative to the YAML) and optionally
+    `dt:` (a quantity such as '0.5 ms') overriding the parameter set's time step."""
+    if model in eye_geometry.PRESETS:
+        return {"name": model, "mesh": model, "dt": None}
+    path = Path(model)
+    if not path.is_file():
+        raise ValueError(f"model {model!r} is neither a preset ({', '.join(sorted(eye_geometry.PRESETS))}) nor a model YAML file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"model file {path}: not valid YAML ({e})") from None
+    if not isinstance(data, dict) or "mesh" not in data:
+        raise ValueError(f"model file {path}: needs a `mesh:` entry (a preset or an .npz path)")
+    mesh = str(data["mesh"])
+    if mesh not in eye_geometry.PRESETS:
+        mesh = str((path.parent / mesh).resolve())
+        if not Path(mesh).is_file():
+            raise ValueError(f"model file {path}: mesh file {mesh} does not exist")
+    dt = None
+    if "dt" in data:
+        try:
+            dt = units.parse(data["dt"], "time")
+        except ValueError as e:
+            raise ValueError(f"model file {path}: dt: {e}") from None
+        if not 1e-5 <= dt <= 1e-2:
+            raise ValueError(f"model file {path}: dt {dt} s is outside [1e-5, 1e-2] s")
+    return {"name": str(model), "mesh": mesh, "dt": dt}
+
+
+def _load_mesh(mesh, eye):
+    if mesh in eye_geometry.PRESETS:
+        return eye_geometry.load(mesh, eye=eye)
+    m = eye_geometry.load_npz(mesh)
+    return eye_geometry.mirror(m) if eye == "right" else m
+
+
+@dataclass
+class StepReport:
+    """What one call of Simulation.step did."""
+    iterations: int      # Newton iterations, all sub-steps
+    substeps: int        # 1 unless the step had to be cut
+    residual: float      # final residual norm of the last sub-step (N)
+    wall_time: float     # s
+
+
+class Simulation:
+    """One eye, stepped in time with generalized-alpha from its resting equilibrium."""
+
+    def __init__(self, model="coarse", parameter_set="calibrated", eye="left", dt=None, rho_inf=None,
+                 use_cache=True, progress=None, newton=None):
+        if eye not in ("left", "right"):
+            raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
+        spec = model_spec(model)
+        self.model_name = spec["name"]
+        self.parameter_set = parameter_set
+        self.cfg = config_mod.load(parameter_set)
+        self.eye = eye
+        mesh = _load_mesh(spec["mesh"], eye)
+        self.model = EyeModel(mesh, self.cfg)
+        self.muscles = list(self.model.muscles)
+        self.dt = float(dt if dt is not None else spec["dt"] if spec["dt"] is not None
+                        else self.cfg["dynamics"]["dt"])
+        if not 1e-5 <= self.dt <= 1e-2:
+            raise ValueError(f"dt {self.dt} s is outside [1e-5, 1e-2] s")
+        self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
+        self.model_hash = self._hash(mesh)
+        self.rest_activations, self._rest_state = self._resting(use_cache, progress)
+        self.integrator = GeneralizedAlpha(self.model.problem, self.rho_inf,
+                                           newton or NewtonSettings(reuse_tangent=True, rtol=1e-7))
+        self.reset()
+
+    # ------------------------------------------------------------------ set-up
+    def _hash(self, mesh):
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(mesh.nodes).tobytes())
+        h.update(np.ascontiguousarray(mesh.tets).tobytes())
+        h.update(json.dumps(self.cfg, sort_keys=True, default=str).encode())
+        h.update(self.eye.encode())
+        return h.hexdigest()[:16]
+
+    def _resting(self, use_cache, progress):
+        from .experiments import rest
+        path = cache_dir() / f"rest-{self.model_hash}.npz"
+        m = self.model
+        if use_cache and path.is_file():
+            try:
+                d = np.load(path)
+                acts = {k: float(v) for k, v in zip(self.muscles, d["activations"])}
+                m.set_activations(acts)
+                s = m.problem.initial_state(0.0)
+                s.u[:] = d["u"]
+                s.bodies[0].c, s.bodies[0].R = d["c"].copy(), d["R"].copy()
+                s = StaticSolver(m.problem).solve(s, 0.0, steps=1)  # re-check: one Newton solve
+                return acts, s
+            except (OSError, KeyError, ValueError, ConvergenceError):
+                pass  # a stale or broken cache entry: recompute
+        result, s = rest.run(m, progress=progress)
+        acts = result["rest_activations"]
+        m.set_activations(acts)
+        if use_cache:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(".tmp.npz")
+                np.savez(tmp, activations=[acts[k] for k in self.muscles], u=s.u, c=s.bodies[0].c,
+                         R=s.bodies[0].R)
+                os.replace(tmp, path)
+            except OSError:
+                pass  # no writable cache: only the next start is slower
+        return acts, s
+
+    # ------------------------------------------------------------------ running
+    def reset(self):
+        """Back to the resting equilibrium, holding the resting activations, at t = 0."""
+        self.state = self._rest_state.copy()
+        self.state.t = 0.0
+        self.state.v[:] = 0.0
+        self.state.vdot[:] = 0.0
+        self.state.a[:] = 0.0
+        self.model.activation_path = None
+        self.model.set_activations(self.rest_activations)
+        self._lengths = self.model.muscle_lengths(self.state)
+        self._length_rates = {k: 0.0 for k in self.muscles}
+
+    @property
+    def t(self):
+        return self.state.t
+
+    @property
+    def activations(self):
+        return dict(self.model.activation)
+
+    def set_activations(self, values):
+        """values: {muscle: a} (any subset) or a sequence in `muscles` order; a in [0, 1]."""
+        if not isinstance(values, dict):
+            values = list(values)
+            if len(values) != len(self.muscles):
+                raise ValueError(f"{len(values)} activations for {len(self.muscles)} muscles {self.muscles}")
+            values = dict(zip(self.muscles, values))
+        for k, a in values.items():
+            if k not in self.muscles:
+                raise KeyError(f"unknown muscle {k!r}; muscles are {self.muscles}")
+            if not np.isfinite(a) or not 0.0 <= a <= 1.0:
+                raise ValueError(f"activation of {k} must be finite and in [0, 1], got {a}")
+        self.model.set_activations(values)
+
+    def step(self, h=None):
+        """Advance by h (default dt) holding the current activations. On ConvergenceError the
+        state is left as it was (the integrator already tried halving the step)."""
+        h = self.dt if h is None else float(h)
+        t0 = time.perf_counter()
+        new = self.integrator.advance(self.state, h)
+        stats = self.integrator.last_stats
+        lengths = self.model.muscle_lengths(new)
+        self._length_rates = {k: (lengths[k] - self._lengths[k]) / h for k in self.muscles}
+        self._lengths = lengths
+        self.state = new
+        return StepReport(sum(s.iterations for _, s in stats), len(stats),
+                          float(stats[-1][1].residuals[-1]) if stats else 0.0, time.perf_counter() - t0)
+
+    # ------------------------------------------------------------------ outputs
+    def outputs(self):
+        """Everything published about the current state (SI units, orbit frame):
+        fick (yaw, pitch, roll) rad, fick_rate rad/s, joint_effort N*m (net muscle torque as the
+        generalized force of each Fick angle), quaternion_xyzw, line_of_sight, angular_velocity
+        rad/s, muscle_length m, muscle_length_rate m/s (backward difference over the last step),
+        muscle_tension N (dicts in `muscles` order)."""
+        s, m = self.state, self.model
+        R = s.bodies[0].R
+        d = m.problem.body_dof0[0]
+        omega = R @ s.v[d + 3:d + 6]  # body-frame angular velocity to the orbit frame
+        yaw, pitch, roll = fick_angles(R)
+        # Fick joint axes in the orbit frame: omega = sum_i axis_i * qdot_i
+        cz, sz, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+        axes = np.array([[0.0, 0.0, 1.0], [-sz, cz, 0.0], [cz * cp, sz * cp, -sp]])
+        try:
+            rates = np.linalg.solve(axes.T, omega)
+        except np.linalg.LinAlgError:  # gimbal lock at pitch = +-90 deg, far outside the orbit's range
+            rates = np.full(3, np.nan)
+        forces = m.muscle_forces(s)
+        torque = self.muscle_torque(forces)
+        return {
+            "t": s.t,
+            "fick": np.array([yaw, pitch, roll]),
+            "fick_rate": rates,
+            "joint_effort": axes @ torque,
+            "quaternion_xyzw": quaternion(R),
+            "line_of_sight": line_of_sight(R),
+            "angular_velocity": omega,
+            "muscle_length": dict(self._lengths),
+            "muscle_length_rate": dict(self._length_rates),
+            "muscle_tension": {k: float(np.linalg.norm(v)) for k, v in forces.items()},
+            "muscle_force": forces,
+        }
+
+    def muscle_torque(self, forces=None):
+        """Net torque (N*m, orbit frame) of the muscles on the globe about its centre: each muscle's
+        section force acts at the centroid of its globe-wrapping part."""
+        m, s = self.model, self.state
+        forces = m.muscle_forces(s) if forces is None else forces
+        u, _, _ = m.problem.node_fields(s, dynamic=False)
+        centre = m.globe.centre + s.bodies[0].c
+        total = np.zeros(3)
+        for k, f in forces.items():
+            nodes = m._distal[k]
+            x = (m.mesh.nodes[nodes] + u[nodes]).mean(axis=0)
+            total += np.cross(x - centre, f)
+        return total
+
+    def describe(self):
+        """Metadata a log needs to reproduce the run."""
+        return {"model": self.model_name, "parameter_set": self.parameter_set, "eye": self.eye,
+                "model_hash": self.model_hash, "dt": self.dt, "rho_inf": self.rho_inf,
+                "muscles": self.muscles, "rest_activations": [self.rest_activations[k] for k in self.muscles]}
