@@ -101,8 +101,7 @@ class Simulation:
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
         self.model_hash = self._hash(mesh)
         self.rest_activations, self._rest_state = self._resting(use_cache, progress)
-        self.integrator = GeneralizedAlpha(self.model.problem, self.rho_inf,
-                                           newton or NewtonSettings(reuse_tangent=True, rtol=1e-7))
+        self._newton = newton or NewtonSettings(reuse_tangent=True, rtol=1e-7)
         self.reset()
 
     # ------------------------------------------------------------------ set-up
@@ -146,7 +145,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ running
     def reset(self):
-        """Back to the resting equilibrium, holding the resting activations, at t = 0."""
+        """Back to the resting equilibrium, holding the resting activations, at t = 0, with a
+        fresh integrator (no factorization kept), so a reset run repeats a fresh one exactly."""
+        self.integrator = GeneralizedAlpha(self.model.problem, self.rho_inf, self._newton)
         self.state = self._rest_state.copy()
         self.state.t = 0.0
         self.state.v[:] = 0.0
