@@ -212,6 +212,7 @@ class EyeDynamics(Node):
         self._paused_at = time.monotonic() if self._paused else None
         self._diag_prev = None
         self._step_index = 0
+        self._warned = {}
 
         # interface
         qos = QoSProfile(depth=10)
@@ -346,13 +347,23 @@ class EyeDynamics(Node):
             self.counters["received"] += 1
             self.counters[counter] += 1
             n = self.counters[counter]
-        self.get_logger().warning(f"{text} ({counter}: {n} so far)", throttle_duration_sec=WARN_THROTTLE_S)
+        self._warn(counter, f"{text} ({counter}: {n} so far)")
 
     def _clipped(self, text):
         with self._lock:
             self.counters["clipped"] += 1
             n = self.counters["clipped"]
-        self.get_logger().warning(f"{text} (clipped: {n} so far)", throttle_duration_sec=WARN_THROTTLE_S)
+        self._warn("clipped", f"{text} (clipped: {n} so far)")
+
+    def _warn(self, problem, text):
+        """At most one warning per problem every WARN_THROTTLE_S (rclpy's own throttle is per call
+        site, which would let one problem hide another)."""
+        now = time.monotonic()
+        with self._lock:
+            if now - self._warned.get(problem, -math.inf) < WARN_THROTTLE_S:
+                return
+            self._warned[problem] = now
+        self.get_logger().warning(text)
 
     # ------------------------------------------------------------------ services
     def _srv_pause(self, req, res):
@@ -544,8 +555,7 @@ class EyeDynamics(Node):
         if not all(np.all(np.isfinite(v)) for v in values):
             with self._lock:
                 self.counters["nonfinite_outputs"] += 1
-            self.get_logger().warning(f"non-finite output at t = {t_ns * 1e-9:.6f} s not published",
-                                      throttle_duration_sec=WARN_THROTTLE_S)
+            self._warn("nonfinite_output", f"non-finite output at t = {t_ns * 1e-9:.6f} s not published")
             return
         stamp = _stamp(t_ns)
         js = JointState()
@@ -702,6 +712,10 @@ class EyeDynamics(Node):
         with self._rec_lock:
             if not self.recorder.closed:
                 self.recorder.record(topic, msg, t_ns)
+                if t_ns == 0:
+                    # rosbags (0.10.9) skips any chunk whose first log time is 0 as if it were
+                    # empty; so messages at t = 0 get chunks of their own and only they are lost there
+                    self.recorder.flush()
 
     def _flush_bag(self):
         with self._rec_lock:

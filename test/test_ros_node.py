@@ -1,0 +1,515 @@
+"""The `eye_dynamics` node as `ros2 run` starts it: the colcon-installed executable in its own
+process, driven over DDS from this process (rclpy, own context, a ROS_DOMAIN_ID unique to this
+test run). One node process serves most tests (module fixture); signal tests start their own.
+
+Needs install/ (scripts/setup.sh, run by `make test`): skipped locally, failure in CI, as in
+test_packaging.py. The first start on a machine computes the resting equilibrium (~30 s on the
+coarse mesh) into the default cache; later starts take about 2 s.
+"""
+import math
+import os
+import shutil
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped  # noqa: E402
+from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from eye_orbit_ros.mcap_log import read_bag, write_rosbag2_metadata_yaml  # noqa: E402
+from test_packaging import require  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+EXE = ROOT / "install" / "eye_orbit_ros" / "lib" / "eye_orbit_ros" / "eye_dynamics"
+NS = "/eye_dynamics"
+DOMAIN = 20 + os.getpid() % 80  # per test run: no cross-talk with other runs on this machine
+OUTPUT_TOPICS = [f"{NS}/joint_states", f"{NS}/gaze", f"{NS}/gaze_direction", f"{NS}/muscle_states",
+                 f"{NS}/muscle_forces", "/clock", f"{NS}/markers"]
+DT = 1e-3
+
+
+def start_node(bag_dir, *params, domain=DOMAIN):
+    require(EXE, "colcon-installed eye_dynamics")
+    args = [str(EXE), "--ros-args"]
+    for p in params:
+        args += ["-p", p]
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    err = open(Path(bag_dir) / f"node-{time.time_ns()}.log", "w+")
+    proc = subprocess.Popen(args, cwd=bag_dir, env=env, stdout=err, stderr=subprocess.STDOUT, text=True)
+    proc.log = err
+    return proc
+
+
+def node_output(proc):
+    proc.log.flush()
+    proc.log.seek(0)
+    return proc.log.read()
+
+
+def stop_node(proc, sig, timeout=60):
+    proc.send_signal(sig)
+    try:
+        rc = proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        pytest.fail(f"node did not exit within {timeout} s after signal {sig}:\n{node_output(proc)}")
+    return rc, node_output(proc)
+
+
+class Probe:
+    """The test's side of the graph: subscribers that keep (receive wall time, message), service
+    and parameter calls, publishers; spun in a background thread."""
+
+    def __init__(self, domain=DOMAIN):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(f"probe_{os.getpid()}", context=self.ctx)
+        self.lock = threading.Lock()
+        self.got = {}
+        for topic, typ in [(f"{NS}/joint_states", JointState), (f"{NS}/gaze", QuaternionStamped),
+                           (f"{NS}/gaze_direction", Vector3Stamped), (f"{NS}/muscle_states", JointState),
+                           (f"{NS}/muscle_forces", Float64MultiArray), (f"{NS}/markers", MarkerArray),
+                           ("/diagnostics", DiagnosticArray)]:
+            self.got[topic] = []
+            self.node.create_subscription(typ, topic, lambda m, t=topic: self._keep(t, m), QoSProfile(depth=100))
+        self.got["/clock"] = []
+        self.node.create_subscription(Clock, "/clock", lambda m: self._keep("/clock", m),
+                                      QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.pub_all = self.node.create_publisher(Float64MultiArray, f"{NS}/activations", 10)
+        self.pub_one = {m: self.node.create_publisher(Float64, f"{NS}/activation/{m}", 10)
+                        for m in ("LR", "MR", "SR", "IR")}
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - context shut down at the end
+            pass
+
+    def _keep(self, topic, msg):
+        with self.lock:
+            self.got[topic].append((time.monotonic(), msg))
+
+    def messages(self, topic, since=0.0):
+        with self.lock:
+            return [(t, m) for t, m in self.got[topic] if t >= since]
+
+    def wait_for(self, predicate, timeout, what):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            r = predicate()
+            if r:
+                return r
+            time.sleep(0.02)
+        pytest.fail(f"timed out after {timeout} s waiting for {what}")
+
+    def call(self, srv_type, name, request, timeout=120.0):
+        client = self.node.create_client(srv_type, name)
+        try:
+            assert client.wait_for_service(timeout_sec=30.0), f"service {name} not available"
+            fut = client.call_async(request)
+            self.wait_for(fut.done, timeout, f"response of {name}")
+            return fut.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def pause(self, value):
+        return self.call(SetBool, f"{NS}/pause", SetBool.Request(data=value))
+
+    def step(self):
+        return self.call(Trigger, f"{NS}/step", Trigger.Request())
+
+    def reset(self):
+        return self.call(Trigger, f"{NS}/reset", Trigger.Request())
+
+    def set_params(self, **values):
+        req = SetParameters.Request(parameters=[Parameter(k.replace("__", "."), value=v).to_parameter_msg()
+                                                for k, v in values.items()])
+        return self.call(SetParameters, f"{NS}/set_parameters", req).results
+
+    def diagnostics(self, since=0.0):
+        """Latest diagnostics received after `since`: (level, message, {key: value})."""
+        msgs = self.messages("/diagnostics", since)
+        if not msgs:
+            return None
+        st = msgs[-1][1].status[0]
+        return st.level, st.message, {kv.key: kv.value for kv in st.values}
+
+    def latest_joint(self, since=0.0):
+        msgs = self.messages(f"{NS}/joint_states", since)
+        return msgs[-1][1] if msgs else None
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+        self.thread.join(5)
+
+
+def t_of(msg):
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def all_finite(msg):
+    return all(math.isfinite(v) for arr in (msg.position, msg.velocity, msg.effort) for v in arr)
+
+
+@pytest.fixture(scope="module")
+def bag_dir():
+    d = ROOT / "build" / "test_ros_node" / str(os.getpid())
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    yield d
+
+
+@pytest.fixture(scope="module")
+def probe():
+    p = Probe()
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="module")
+def node(bag_dir, probe):
+    """The shared node: paused at start, every step published, markers and recording on."""
+    proc = start_node(bag_dir, "start_paused:=true", "real_time_factor:=0.0", "output_rate_hz:=1000.0",
+                      "publish_markers:=true", "log.enabled:=true", f"log.path:={bag_dir}/")
+    probe.wait_for(lambda: proc.poll() is not None or probe.messages("/diagnostics"), 240,
+                   "the node's diagnostics (the first start computes the rest cache, ~30 s)")
+    assert proc.poll() is None, f"node exited with {proc.returncode}:\n{node_output(proc)}"
+    proc.state = {}
+    yield proc
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+# ------------------------------------------------------------------ start-up errors
+
+
+@pytest.mark.parametrize("params, text", [
+    (["use_sim_time:=true", "publish_clock:=true"], "use_sim_time is true and publish_clock is true"),
+    (["output_rate_hz:=0.0"], "output_rate_hz must be in (0, 1000]"),
+    (["real_time_factor:=500.0"], "real_time_factor"),
+    (["timeout_behavior:=later"], "timeout_behavior must be 'hold' or 'rest'"),
+    (["model:=no_such_model"], "no_such_model"),
+])
+def test_bad_parameters_refused_at_start(bag_dir, params, text):
+    proc = start_node(bag_dir, *params, domain=DOMAIN + 100)
+    rc = proc.wait(60)
+    out = node_output(proc)
+    assert rc == 2, out
+    assert text in out, out
+    assert "Traceback" not in out, out
+
+
+# ------------------------------------------------------------------ the shared node
+
+
+def test_interface(node, probe):
+    names = dict(probe.node.get_topic_names_and_types())
+    for topic, typ in [(f"{NS}/joint_states", "sensor_msgs/msg/JointState"),
+                       (f"{NS}/gaze", "geometry_msgs/msg/QuaternionStamped"),
+                       (f"{NS}/gaze_direction", "geometry_msgs/msg/Vector3Stamped"),
+                       (f"{NS}/muscle_states", "sensor_msgs/msg/JointState"),
+                       (f"{NS}/muscle_forces", "std_msgs/msg/Float64MultiArray"),
+                       ("/clock", "rosgraph_msgs/msg/Clock"),
+                       ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+                       (f"{NS}/markers", "visualization_msgs/msg/MarkerArray"),
+                       (f"{NS}/activations", "std_msgs/msg/Float64MultiArray"),
+                       (f"{NS}/activation/MR", "std_msgs/msg/Float64")]:
+        assert typ in names.get(topic, []), (topic, names.get(topic))
+    services = dict(probe.node.get_service_names_and_types())
+    assert services[f"{NS}/pause"] == ["std_srvs/srv/SetBool"]
+    assert services[f"{NS}/step"] == ["std_srvs/srv/Trigger"]
+    assert services[f"{NS}/reset"] == ["std_srvs/srv/Trigger"]
+    since = time.monotonic()
+    assert probe.step().success  # paused at start: one step publishes every output once
+    probe.wait_for(lambda: probe.messages(f"{NS}/markers", since), 10, "markers")
+    js = probe.latest_joint(since)
+    assert list(js.name) == ["left_eye_yaw", "left_eye_pitch", "left_eye_roll"]
+    assert js.header.frame_id == "left_orbit" and t_of(js) == DT
+    assert len(js.position) == len(js.velocity) == len(js.effort) == 3 and all_finite(js)
+    assert abs(js.position[0]) < 1e-3 and abs(js.position[1]) < 1e-3  # primary gaze at rest
+    ms = probe.messages(f"{NS}/muscle_states")[-1][1]
+    assert list(ms.name) == ["LR", "MR", "SR", "IR"]
+    assert all(0.01 < f < 0.5 for f in ms.effort)  # pretension, N
+    mk = probe.messages(f"{NS}/markers")[-1][1]
+    assert [m.type for m in mk.markers[:2]] == [2, 0]  # SPHERE globe, ARROW line of sight
+    assert len(mk.markers) == 6 and all(len(m.points) >= 5 for m in mk.markers[2:])
+
+
+def test_parameters(node, probe):
+    res = probe.call(GetParameters, f"{NS}/get_parameters",
+                     GetParameters.Request(names=["rest_activations", "muscle_names", "dt", "real_time_factor"]))
+    rest, muscles, dt, rtf = res.values
+    assert list(muscles.string_array_value) == ["LR", "MR", "SR", "IR"]
+    assert len(rest.double_array_value) == 4 and all(0.0 < a < 1.0 for a in rest.double_array_value)
+    assert dt.double_value == DT and rtf.double_value == 0.0
+    node.state["rest"] = list(rest.double_array_value)
+    for name, value in [("rest_activations", [0.1, 0.1, 0.1, 0.1]), ("model", "paper"), ("dt", 0.002),
+                        ("muscle_names", ["a", "b", "c", "d"]), ("publish_clock", False), ("log__enabled", False)]:
+        (r,) = probe.set_params(**{name: value})
+        assert not r.successful and "read-only" in r.reason, (name, r.reason)
+    for name, value in [("real_time_factor", 150.0), ("real_time_factor", -1.0), ("output_rate_hz", 0.0),
+                        ("output_rate_hz", 2000.0), ("timeout_behavior", "sometimes")]:
+        (r,) = probe.set_params(**{name: value})
+        assert not r.successful, (name, value)
+        assert r.reason, (name, value)
+
+
+def test_step_service_and_pause(node, probe):
+    t0 = t_of(probe.latest_joint())
+    since = time.monotonic()
+    r = probe.step()
+    assert r.success, r.message
+    probe.wait_for(lambda: probe.latest_joint(since), 10, "joint_states after ~/step")
+    assert abs(t_of(probe.latest_joint()) - t0 - DT) < 1e-12
+    r = probe.pause(False)
+    assert r.success, r.message
+    r = probe.step()
+    assert not r.success and "paused" in r.message
+    r = probe.pause(True)
+    assert r.success
+    time.sleep(0.3)  # a step in progress when paused completes
+    t = t_of(probe.latest_joint())
+    time.sleep(1.0)
+    assert t_of(probe.latest_joint()) == t, "the node kept stepping while paused"
+    node.state["t_before_gaze"] = t
+
+
+def test_gaze_follows_activation(node, probe):
+    """MR up, LR down: the left eye adducts, towards the nose = the subject's right = negative yaw."""
+    rest = node.state["rest"]
+    cmd = [rest[0] - 0.05, rest[1] + 0.1, rest[2], rest[3]]
+    probe.pub_all.publish(Float64MultiArray(data=cmd))
+    time.sleep(0.5)  # delivery; the node applies it at the next step
+    t0 = node.state["t_before_gaze"]
+    yaws = []
+    for _ in range(3):
+        since = time.monotonic()
+        r = probe.step()
+        assert r.success, r.message
+        js = probe.wait_for(lambda: probe.latest_joint(since), 10, "joint_states")
+        assert all_finite(js)
+        yaws.append(js.position[0])
+    assert yaws[0] < -2e-5 and yaws[1] < yaws[0] and yaws[2] < yaws[1], yaws
+    assert t_of(probe.latest_joint()) == pytest.approx(t0 + 3 * DT, abs=1e-12)
+    node.state["command"] = (cmd, t0)
+    node.state["yaws"] = yaws
+
+
+def test_bad_inputs_rejected_or_clipped(node, probe):
+    since = time.monotonic()
+    probe.pub_all.publish(Float64MultiArray(data=[0.1, float("nan"), 0.1, 0.1]))
+    probe.pub_all.publish(Float64MultiArray(data=[0.1, 0.2]))
+    probe.pub_all.publish(Float64MultiArray(data=[]))
+    probe.pub_one["SR"].publish(Float64(data=float("inf")))
+    probe.pub_one["MR"].publish(Float64(data=1.7))  # clipped to 1
+    diag = probe.wait_for(lambda: (d := probe.diagnostics(since)) and int(d[2]["clipped_messages"]) >= 1
+                          and int(d[2]["rejected_messages"]) >= 4 and d, 15, "the counters in /diagnostics")
+    kv = diag[2]
+    assert int(kv["rejected_nonfinite"]) == 2 and int(kv["rejected_wrong_length"]) == 2, kv
+    assert int(kv["clipped_messages"]) == 1, kv
+    out = node_output(node)
+    assert "non-finite activation" in out and "values for 4 muscles" in out and "clipped to 1.0" in out, out
+    r = probe.step()  # applies MR = 1 (the clipped value)
+    assert r.success, r.message
+    js = probe.latest_joint()
+    assert all_finite(js) and js.position[0] < node.state["yaws"][-1]
+    assert node.poll() is None
+    node.state["clipped_t"] = t_of(js) - DT
+
+
+def test_reset_and_pacing(node, probe):
+    """After ~/reset the node holds rest (cheap steps); measured RTF within 5 % of a target it can meet."""
+    r = probe.reset()
+    assert r.success and "_1.mcap" in r.message, r.message
+    js = probe.wait_for(lambda: (m := probe.latest_joint()) and t_of(m) == 0.0 and m, 10, "state at t = 0")
+    assert abs(js.position[0]) < 1e-3
+    target = 0.01  # rest steps take 20-100 ms on 2 loaded cores: 1 ms per 100 ms wall is comfortable
+    (res,) = probe.set_params(real_time_factor=target)
+    assert res.successful, res.reason
+    node.state["after_reset"] = time.monotonic()
+    assert probe.pause(False).success
+    time.sleep(1.0)
+    since = time.monotonic()
+    time.sleep(6.0)
+    msgs = probe.messages(f"{NS}/joint_states", since)
+    assert len(msgs) >= 40, len(msgs)
+    (w0, m0), (w1, m1) = msgs[0], msgs[-1]
+    measured = (t_of(m1) - t_of(m0)) / (w1 - w0)
+    assert abs(measured / target - 1) < 0.05, measured
+    stamps = [t_of(m) for _, m in msgs]
+    assert all(abs(b - a - DT) < 1e-9 for a, b in zip(stamps, stamps[1:])), "a step was skipped or shortened"
+    d = probe.wait_for(lambda: probe.diagnostics(since + 2.0), 5, "diagnostics")
+    assert d[0] == DiagnosticStatus.OK and d[2]["state"] == "running", d
+    assert abs(float(d[2]["measured_real_time_factor"]) / target - 1) < 0.05, d[2]
+    # a target the solver cannot meet: WARN, and it still never skips a step
+    (res,) = probe.set_params(real_time_factor=50.0)
+    assert res.successful
+    since = time.monotonic()
+    d = probe.wait_for(lambda: (x := probe.diagnostics(since + 1.1)) and x, 5, "diagnostics")
+    assert d[0] == DiagnosticStatus.WARN and "below target" in d[1], d
+    assert float(d[2]["measured_real_time_factor"]) < 45.0
+    (res,) = probe.set_params(real_time_factor=target)
+    assert res.successful
+
+
+def test_flood_does_not_block_or_grow(node, probe):
+    """10 kHz of (resting) commands for 3 s: services still answer, memory stays flat."""
+    def rss_mb():
+        for line in Path(f"/proc/{node.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    rest = node.state["rest"]
+    rss0 = rss_mb()
+    stop = threading.Event()
+    sent = [0]
+
+    def flood():
+        msg = Float64MultiArray(data=rest)
+        period, t_next = 1e-4, time.perf_counter()
+        while not stop.is_set():
+            probe.pub_all.publish(msg)
+            sent[0] += 1
+            t_next += period
+            d = t_next - time.perf_counter()
+            if d > 0:
+                time.sleep(d)
+
+    th = threading.Thread(target=flood)
+    th.start()
+    t0 = time.monotonic()
+    try:
+        time.sleep(1.0)
+        tq = time.monotonic()
+        r = probe.call(SetBool, f"{NS}/pause", SetBool.Request(data=False), timeout=10)
+        latency = time.monotonic() - tq
+        time.sleep(2.0)
+    finally:
+        stop.set()
+        th.join()
+    rate = sent[0] / (time.monotonic() - t0)
+    assert r.success and latency < 2.0, latency
+    time.sleep(1.5)
+    d = probe.diagnostics(time.monotonic() - 1.2) or probe.diagnostics()
+    kv = d[2]
+    assert int(kv["superseded_messages"]) > 0, kv
+    assert kv["state"] == "running" and node.poll() is None
+    growth = rss_mb() - rss0
+    print(f"flood: {rate:.0f} msg/s sent, service latency {latency * 1e3:.0f} ms, RSS growth {growth:.1f} MB, "
+          f"received {kv['messages_received']}, superseded {kv['superseded_messages']}")
+    assert rate > 2000, f"the test could only send {rate:.0f} msg/s"
+    assert growth < 20.0, growth
+
+
+def test_sigint_leaves_complete_bag(node, probe, bag_dir):
+    assert probe.pause(True).success
+    time.sleep(0.5)
+    live = [m for _, m in probe.messages(f"{NS}/joint_states", node.state["after_reset"])]
+    rc, out = stop_node(node, signal.SIGINT)
+    assert rc == 0, out
+    assert "Traceback" not in out, out
+    bags = sorted(bag_dir.glob("eye_dynamics_*.mcap"))
+    assert len(bags) == 2 and bags[1].name == bags[0].stem + "_1.mcap", bags
+    first, second = (read_bag(b) for b in bags)
+    for bag in (first, second):
+        assert not bag.truncated, bag.message
+        meta = bag.eye_orbit()
+        assert meta["model"] == "coarse" and meta["parameter_set"] == "calibrated" and meta["dt"] == DT
+        assert meta["eye"] == "left" and "rho_inf" in meta and len(meta["rest_activations"]) == 4
+        assert meta["parameters"]["publish_markers"] is True and "real_time_factor" in meta["parameters"]
+        counts = {t: len(bag.topics.get(t, [])) for t in OUTPUT_TOPICS}
+        assert len(set(counts.values())) == 1 and counts["/clock"] > 0, counts
+        assert len(bag.topics["/diagnostics"]) >= 1
+        for topic, msgs in bag.topics.items():
+            times = [t for t, _ in msgs]
+            assert times == sorted(times), f"{topic}: log times not monotonic"
+        for t, m in bag.topics[f"{NS}/joint_states"]:
+            assert t == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            assert all(math.isfinite(v) for v in list(m.position) + list(m.velocity) + list(m.effort))
+    # accepted commands, post-clip, at the step start where they were applied; rejected ones absent
+    cmd, t0 = node.state["command"]
+    acts = first.topics[f"{NS}/activations"]
+    assert len(acts) == 1 and acts[0][0] == round(t0 * 1e9) and list(acts[0][1].data) == cmd
+    mr = first.topics[f"{NS}/activation/MR"]
+    assert len(mr) == 1 and mr[0][1].data == 1.0 and mr[0][0] == round(node.state["clipped_t"] * 1e9)
+    assert f"{NS}/activation/SR" not in first.topics
+    # second bag: what the probe received live is there, value for value
+    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec): m for _, m in second.topics[f"{NS}/joint_states"]}
+    assert len(live) > 40
+    for m in live:
+        r = recorded[(m.header.stamp.sec, m.header.stamp.nanosec)]
+        assert list(r.position) == list(m.position) and list(r.effort) == list(m.effort)
+    # the independent reader agrees
+    from rosbags.highlevel import AnyReader
+    d = bag_dir / "rosbags"
+    d.mkdir()
+    shutil.copy(bags[1], d / bags[1].name)
+    write_rosbag2_metadata_yaml(d / bags[1].name)
+    n = {}
+    with AnyReader([d]) as reader:
+        for conn, t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            n[conn.topic] = n.get(conn.topic, 0) + 1
+            if conn.topic == f"{NS}/joint_states":
+                r = recorded[(msg.header.stamp.sec, msg.header.stamp.nanosec)]
+                assert list(msg.position) == list(r.position)
+    # rosbags 0.10.9 skips chunks whose first log time is 0 (storage_mcap.py: `message_start_time != 0`);
+    # the node keeps t = 0 messages in chunks of their own, so exactly those are missing there
+    assert n == {t: sum(1 for lt, _ in v if lt > 0) for t, v in second.topics.items()}
+
+
+# ------------------------------------------------------------------ own processes
+
+
+def test_sigterm_leaves_complete_bag(tmp_path):
+    proc = start_node(tmp_path, "real_time_factor:=0.0", "log.enabled:=true", "log.path:=run.mcap",
+                      domain=DOMAIN + 101)
+    time.sleep(6.0)
+    assert proc.poll() is None, node_output(proc)
+    rc, out = stop_node(proc, signal.SIGTERM)
+    assert rc == 0 and "Traceback" not in out, out
+    bag = read_bag(tmp_path / "run.mcap")
+    assert not bag.truncated, bag.message
+    counts = {t: len(bag.topics.get(t, [])) for t in OUTPUT_TOPICS[:-1]}
+    assert len(set(counts.values())) == 1 and counts["/clock"] > 0, counts
+
+
+def test_sigkill_leaves_readable_chunks(tmp_path):
+    proc = start_node(tmp_path, "real_time_factor:=0.0", "log.enabled:=true", "log.path:=run.mcap",
+                      domain=DOMAIN + 102)
+    p = Probe(domain=DOMAIN + 102)
+    try:
+        p.wait_for(lambda: len(p.messages(f"{NS}/joint_states")) >= 5, 60, "running node")
+        assert p.pause(True).success  # pausing closes the current chunk
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        p.close()
+    bag = read_bag(tmp_path / "run.mcap")
+    assert bag.truncated and "truncated" in bag.message
+    assert bag.eye_orbit()["model"] == "coarse"
+    n = len(bag.topics[f"{NS}/joint_states"])
+    assert n >= 5, bag.message
