@@ -7,9 +7,10 @@ outputs -> messages (and the built-in MCAP recorder). Threads:
 * the physics thread owns the Simulation: it applies pending commands, steps, paces itself on a
   steady clock at `real_time_factor`, publishes and records. It is the only thread that touches
   the Simulation, so a Newton solve (20 ms to seconds) never races with a callback;
-* the executor (main thread plus helpers) serves subscriptions, services, parameters and the
+* a single-threaded executor (main thread) serves subscriptions, services, parameters and the
   1 Hz diagnostics while a step computes. Callbacks only validate and queue (latest value per
-  topic wins, bounded memory), or hand a request to the physics thread and wait for it.
+  topic wins, bounded memory), or hand a request to the physics thread and await it (async
+  service callbacks, so the executor is never blocked).
 """
 import math
 import os
@@ -26,10 +27,11 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -233,10 +235,13 @@ class EyeDynamics(Node):
                         for m in self.muscles}
         self.topic_all = self.sub_all.topic_name
         self.topic_one = {m: s.topic_name for m, s in self.sub_one.items()}
-        slow = MutuallyExclusiveCallbackGroup()  # services that wait for the physics thread
+        # step / reset await the physics thread: their own group, so that the default
+        # (mutually exclusive) group stays free for messages, timers and parameters meanwhile
+        waiting = ReentrantCallbackGroup()
         self.create_service(SetBool, "~/pause", self._srv_pause)
-        self.create_service(Trigger, "~/step", self._srv_step, callback_group=slow)
-        self.create_service(Trigger, "~/reset", self._srv_reset, callback_group=slow)
+        self.create_service(Trigger, "~/step", self._srv_step, callback_group=waiting)
+        self.create_service(Trigger, "~/reset", self._srv_reset, callback_group=waiting)
+        self._wake = self.create_guard_condition(lambda: None, callback_group=waiting)
         self.create_timer(1.0, self._publish_diagnostics)
 
         self._markers = MusclePaths(sim.model)
@@ -385,16 +390,16 @@ class EyeDynamics(Node):
             self._flush_bag()
         return res
 
-    def _request(self, kind, timeout=600.0):
-        done, result = threading.Event(), {}
+    async def _request(self, kind):
+        """Hand `kind` to the physics thread and yield to the executor until it is done, so a
+        single-threaded executor keeps serving everything else meanwhile."""
+        done = Future()
         with self._lock:
-            self._requests.append((kind, done, result))
+            self._requests.append((kind, done))
             self._lock.notify_all()
-        if not done.wait(timeout):
-            return False, f"{kind} did not complete within {timeout:g} s"
-        return result["success"], result["message"]
+        return await done
 
-    def _srv_step(self, req, res):
+    async def _srv_step(self, req, res):
         with self._lock:
             paused, error = self._paused, self._error
         if error:
@@ -402,11 +407,11 @@ class EyeDynamics(Node):
         elif not paused:
             res.success, res.message = False, "~/step needs the node paused (call ~/pause true first)"
         else:
-            res.success, res.message = self._request("step")
+            res.success, res.message = await self._request("step")
         return res
 
-    def _srv_reset(self, req, res):
-        res.success, res.message = self._request("reset")
+    async def _srv_reset(self, req, res):
+        res.success, res.message = await self._request("reset")
         return res
 
     # ------------------------------------------------------------------ physics thread
@@ -457,15 +462,13 @@ class EyeDynamics(Node):
                     if now - due > MAX_LAG_S:
                         anchor_wall, anchor_sim = now, self.sim.t
             if request is not None:
-                kind, done, result = request
+                kind, done = request
+                result = (False, f"{kind} failed")
                 try:
-                    if kind == "reset":
-                        result["success"], result["message"] = True, self._do_reset()
-                    else:
-                        ok, msg = self._do_step(manual=True)
-                        result["success"], result["message"] = ok, msg
+                    result = (True, self._do_reset()) if kind == "reset" else self._do_step(manual=True)
                 finally:
-                    done.set()
+                    done.set_result(result)
+                    self._wake.trigger()  # the executor resumes the waiting service callback
                 continue
             self._do_step(manual=False)
 
@@ -736,7 +739,7 @@ def main(args=None):
     code = 0
     try:
         node = EyeDynamics()
-        executor = MultiThreadedExecutor(num_threads=3)
+        executor = SingleThreadedExecutor()  # 4x the message intake of the multi-threaded one
         executor.add_node(node)
         executor.spin()
     except StartupError as e:
