@@ -277,6 +277,31 @@ def test_parameters(node, probe):
         assert r.reason, (name, value)
 
 
+def test_launch_files_name_real_parameters(node, probe):
+    """The launch files parse, start the installed executables, and set only parameters the node has."""
+    import ast
+    from rcl_interfaces.srv import ListParameters
+    names = set(probe.call(ListParameters, f"{NS}/list_parameters", ListParameters.Request()).result.names)
+    entry_points = (ROOT / "setup.py").read_text()
+    for f in ("eye_dynamics.launch.py", "demo.launch.py"):
+        tree = ast.parse((ROOT / "launch" / f).read_text())
+        assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
+        consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+        executables = {kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                       for kw in n.keywords if kw.arg == "executable"}
+        assert "eye_dynamics" in executables
+        for exe in executables:
+            assert f"'{exe} = " in entry_points, exe
+        for key in ("real_time_factor", "log.enabled", "log.path", "publish_markers"):
+            assert key in consts and key in names, (f, key)
+        params = {c for c in consts if c in names}
+        assert params, f
+    tree = ast.parse((ROOT / "launch" / "eye_dynamics.launch.py").read_text())
+    args = next(n for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "ARGUMENTS")
+    for row in args.value.elts:
+        assert row.elts[1].value in names, row.elts[1].value
+
+
 def test_step_service_and_pause(node, probe):
     t0 = t_of(probe.latest_joint())
     since = time.monotonic()
@@ -513,3 +538,74 @@ def test_sigkill_leaves_readable_chunks(tmp_path):
     assert bag.eye_orbit()["model"] == "coarse"
     n = len(bag.topics[f"{NS}/joint_states"])
     assert n >= 5, bag.message
+
+
+# ------------------------------------------------------------------ node logic in this process
+
+
+@pytest.fixture
+def local_node(tmp_path):
+    """The node object without its threads (methods called directly): solver failure and timeout."""
+    from eye_orbit_ros.eye_dynamics import EyeDynamics
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN + 103)
+    nodes = []
+
+    def make(**params):
+        n = EyeDynamics(autostart=False, context=ctx,
+                        parameter_overrides=[Parameter(k.replace("__", "."), value=v) for k, v in params.items()])
+        nodes.append(n)
+        return n
+    yield make
+    for n in nodes:
+        n.shutdown()
+        n.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def test_solver_failure_pauses_with_error_until_reset(local_node, tmp_path):
+    from eye_orbit_core.simulation import ConvergenceError
+    node = local_node(log__enabled=True, log__path=str(tmp_path / "fail.mcap"))
+    sim = node.sim
+    assert node._do_step(manual=False)[0]
+    t, u, R = sim.t, sim.state.u.copy(), sim.state.bodies[0].R.copy()
+    real_step = sim.step
+
+    def diverging(h=None):  # what Simulation.step raises after its own step halving
+        raise ConvergenceError("Newton did not converge in 25 iterations (residual 3.1e+02)")
+    sim.step = diverging
+    ok, msg = node._do_step(manual=False)
+    assert not ok and "Newton failed" in msg and "residual 3.1e+02" in msg
+    assert sim.t == t and (sim.state.u == u).all() and (sim.state.bodies[0].R == R).all()
+    arr, _ = node.diagnostics()
+    st = arr.status[0]
+    assert st.level == DiagnosticStatus.ERROR and "Newton failed" in st.message
+    kv = {k.key: k.value for k in st.values}
+    assert kv["state"] == "error" and kv["solver_failures"] == "1"
+    r = node._srv_pause(SetBool.Request(data=False), SetBool.Response())
+    assert not r.success and "reset" in r.message
+    sim.step = real_step
+    msg = node._do_reset()
+    assert "fail_1.mcap" in msg and sim.t == 0.0
+    assert node._srv_pause(SetBool.Request(data=False), SetBool.Response()).success
+    assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
+
+
+def test_command_timeout_rest_is_applied_and_recorded(local_node, tmp_path):
+    node = local_node(command_timeout=0.002, timeout_behavior="rest",
+                      log__enabled=True, log__path=str(tmp_path / "timeout.mcap"))
+    sim = node.sim
+    rest = [sim.rest_activations[m] for m in sim.muscles]
+    cmd = [rest[0], rest[1] + 0.01, rest[2], rest[3]]
+    node._on_activations(Float64MultiArray(data=cmd))
+    node._do_step(manual=False)  # applies cmd at t = 0
+    assert [sim.activations[m] for m in sim.muscles] == cmd
+    node._do_step(manual=False)  # t = 1 ms: no timeout yet
+    assert node.counters["timeouts"] == 0
+    node._do_step(manual=False)  # t = 2 ms: 2 ms without a command -> rest
+    assert node.counters["timeouts"] == 1
+    assert [sim.activations[m] for m in sim.muscles] == rest
+    node.shutdown()
+    bag = read_bag(tmp_path / "timeout.mcap")
+    acts = [(t, list(m.data)) for t, m in bag.topics[f"{NS}/activations"]]
+    assert acts == [(0, cmd), (2_000_000, rest)]
