@@ -50,6 +50,9 @@ class NewtonSettings:
     # same tolerances; only the path (and the iteration count) differs.
     reuse_tangent: bool = False
     reuse_ratio: float = 0.25
+    # Indefinite tangents (strongly activated muscles lose static stability): factor a shifted
+    # tangent K + s diag(K) with the fast supernodal Cholesky instead of an exact LDL'.
+    shift_indefinite: bool = False
 
 
 @dataclass
@@ -225,7 +228,7 @@ class GeneralizedAlpha:
             raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf}")
         self.problem = problem.finalize()
         self.settings = settings or NewtonSettings()
-        self.solver = SymmetricSolver()
+        self.solver = SymmetricSolver(self.settings.shift_indefinite)
         self.max_cuts = max_cuts
         r = rho_inf
         self.alpha_m = (2 * r - 1) / (r + 1)

@@ -29,13 +29,15 @@ class _Wrapped:
 
 
 class SymmetricSolver:
-    def __init__(self):
+    def __init__(self, shift_indefinite=False):
         self._factor = None
         self._ldl = None  # simplicial LDL' analysis, for indefinite tangents
         self._pattern = None
         self._lu = None
         self._tag = None
         self.fallbacks = 0
+        self.shifted = 0
+        self.shift_indefinite = shift_indefinite
 
     def has_factor(self, tag=None):
         """True when a factorization made for `tag` is kept (see resolve)."""
@@ -65,6 +67,19 @@ class SymmetricSolver:
                 return self._factor(b)
             except cholmod.CholmodNotPositiveDefiniteError:
                 self.fallbacks += 1
+            if self.shift_indefinite:
+                # a Levenberg-Marquardt-like shift A + s diag(A): still a descent direction for
+                # Newton (which converges to the same solution, in more but far cheaper iterations)
+                D = sp.diags(np.abs(A.diagonal()))
+                for s in (1e-3, 1e-2, 1e-1, 1.0):
+                    try:
+                        with warnings.catch_warnings():
+                            warnings.simplefilter("ignore", cholmod.CholmodTypeConversionWarning)
+                            self._factor.cholesky_inplace((A + s * D).tocsc())
+                        self.shifted += 1
+                        return self._factor(b)
+                    except cholmod.CholmodNotPositiveDefiniteError:
+                        continue
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", cholmod.CholmodTypeConversionWarning)

@@ -68,6 +68,7 @@ class Problem:
         self._node_forces = []    # (nodes, fn)
         self._body_forces = []    # (body, fn, offset or None)
         self._body_torques = []   # (body, fn)
+        self._body_springs = {}   # body -> translational stiffness (N/m) toward its reference centre
         self._activations = []    # (elements (assembler indices), fn)
         self._final = False
 
@@ -125,6 +126,14 @@ class Problem:
         """Torque (N m, spatial frame) on a body."""
         b = self.body_index(body) if isinstance(body, str) else body
         self._body_torques.append((b, _as_fn(torque, (3,))))
+
+    def add_body_spring(self, body, stiffness):
+        """A linear spring (N/m) pulling a body's centre back to its reference position:
+        a suspension that resists translation only (the globe's Tenon capsule and ligaments)."""
+        b = self.body_index(body) if isinstance(body, str) else body
+        if not stiffness >= 0:
+            raise ValueError(f"spring stiffness must be >= 0 N/m, got {stiffness}")
+        self._body_springs[b] = float(stiffness)
 
     def set_activation(self, region, value):
         """Activation w_a of a region's elements: a constant or a function of time."""
@@ -399,8 +408,11 @@ class Problem:
         for bi, fn in self._body_torques:
             if bi == i:
                 r[d + 3:d + 6] -= Rt @ fn(t)
+        k_s = self._body_springs.get(i, 0.0)
+        r[d:d + 3] += k_s * bs.c
         if not want_K:
             return
+        K[:3, :3] += k_s * np.eye(3)
         if dynamic:
             K[:3, :3] += (cM + aM * cV) * b.mass * np.eye(3)
             K[3:, 3:] += (cM + aM * cV) * J
@@ -446,6 +458,7 @@ class Problem:
         pot = -np.sum(self.external_node_forces(state.t) * u)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             pot -= b.mass * self.gravity @ bs.c
+            pot += 0.5 * self._body_springs.get(i, 0.0) * bs.c @ bs.c
         for bi, fn, off in self._body_forces:
             bs = state.bodies[bi]
             x = bs.c if off is None else bs.c + bs.R @ off - off

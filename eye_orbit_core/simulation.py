@@ -101,7 +101,8 @@ class Simulation:
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
         self.model_hash = self._hash(mesh)
         self.rest_activations, self._rest_state = self._resting(use_cache, progress)
-        self._newton = newton or NewtonSettings(reuse_tangent=True, rtol=1e-7)
+        self._newton = newton or NewtonSettings(reuse_tangent=True, rtol=1e-7, shift_indefinite=True,
+                                                         max_iterations=40)
         self.reset()
 
     # ------------------------------------------------------------------ set-up

@@ -15,6 +15,7 @@ UNITS = {
     "kg": ("mass", 1.0), "g": ("mass", 1e-3),
     "Pa s": ("viscosity", 1.0), "Pa*s": ("viscosity", 1.0),
     "1/s": ("rate", 1.0),
+    "N/m": ("stiffness", 1.0), "mN/mm": ("stiffness", 1.0),
     "s": ("time", 1.0), "ms": ("time", 1e-3),
     "deg": ("angle", 3.141592653589793 / 180.0), "rad": ("angle", 1.0),
     "-": ("dimensionless", 1.0), "": ("dimensionless", 1.0),

@@ -1,0 +1,99 @@
+"""The saccade experiment: a gaze shift driven by an activation profile, measured as the
+oculomotor literature measures saccades (movements.py).
+
+seed set: the paper's MR ramp (w_a 0.1129 -> 0.5 in 20 ms, the other recti at rest);
+calibrated set: the planner's pulse-step with antagonist inhibition (saccade.py).
+"""
+import time
+
+import numpy as np
+
+from .. import movements
+from ..saccade import SaccadePlanner, paper_ramp
+
+SETTLE = 0.080  # s simulated after the profile stops changing
+LEAD = 0.005    # s at rest before the saccade starts
+
+
+def simulate(sim, profile, t_end, progress=None):
+    """Step `sim` from its current state to t_end under `profile`; returns the time series
+    (every step): t, fick (N, 3) rad, line_of_sight (N, 3), tension {m: (N,)}, activation
+    {m: (N,)}, iterations, wall time."""
+    rec = {"t": [], "fick": [], "line_of_sight": [], "tension": {m: [] for m in sim.muscles},
+           "activation": {m: [] for m in sim.muscles}, "iterations": []}
+
+    def sample(iterations):
+        o = sim.outputs()
+        rec["t"].append(sim.t)
+        rec["fick"].append(o["fick"])
+        rec["line_of_sight"].append(o["line_of_sight"])
+        for m in sim.muscles:
+            rec["tension"][m].append(o["muscle_tension"][m])
+            rec["activation"][m].append(sim.activations[m])
+        rec["iterations"].append(iterations)
+
+    t0 = time.perf_counter()
+    sim.set_activations(profile(sim.t))
+    sample(0)
+    n = int(round((t_end - sim.t) / sim.dt))
+    for k in range(n):
+        sim.set_activations(profile(sim.t))  # zero-order hold over the step, as the node does
+        r = sim.step()
+        sample(r.iterations)
+        if progress:
+            progress(k + 1, n)
+    out = {"t": np.array(rec["t"]), "fick": np.array(rec["fick"]), "line_of_sight": np.array(rec["line_of_sight"]),
+           "tension": {m: np.array(v) for m, v in rec["tension"].items()},
+           "activation": {m: np.array(v) for m, v in rec["activation"].items()},
+           "iterations": np.array(rec["iterations"]), "wall_time_s": time.perf_counter() - t0}
+    return out
+
+
+def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None):
+    """The experiment's activation profile for the simulation's parameter set."""
+    if sim.parameter_set == "seed" or sim.cfg.get("parameter_set") == "seed":
+        return paper_ramp(sim.rest_activations, t0=LEAD)
+    direction = direction or default_direction(sim.eye)
+    planner = planner or SaccadePlanner(sim)
+    return planner.plan(amplitude_deg, direction, t0=LEAD)
+
+
+def default_direction(eye):
+    """Toward the nose: the MR's action (right for the left eye)."""
+    return "right" if eye == "left" else "left"
+
+
+def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None):
+    """Run one saccade from rest; returns (result dict, time series)."""
+    direction = direction or default_direction(sim.eye)
+    sim.reset()
+    t_plan = time.perf_counter()
+    prof = profile_for(sim, amplitude_deg, direction, planner)
+    t_plan = time.perf_counter() - t_plan
+    series = simulate(sim, prof, prof.end + SETTLE, progress)
+    moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
+    main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
+    final = np.degrees(series["fick"][-1])
+    yaw = np.degrees(series["fick"][:, 0]) if direction in ("left", "right") else np.degrees(series["fick"][:, 1])
+    sgn = 1.0 if direction in ("left", "down") else -1.0
+    excursion = sgn * yaw  # along the requested direction
+    res = {
+        "parameter_set": sim.parameter_set, "model": sim.model_name, "dt_s": sim.dt,
+        "requested_amplitude_deg": amplitude_deg if prof.info.get("kind") != "paper_ramp" else None,
+        "direction": direction, "profile": prof.to_dict(),
+        "amplitude_deg": main["amplitude_deg"] if main else 0.0,
+        "duration_ms": main["duration_ms"] if main else None,
+        "peak_velocity_deg_s": main["peak_velocity_deg_s"] if main else 0.0,
+        "peak_force_N": {m: float(v.max()) for m, v in series["tension"].items()},
+        "final_gaze_deg": [float(v) for v in final],
+        "overshoot_deg": float(excursion.max() - excursion[-1]),
+        "movements": moves,
+        "threshold": f"onset/offset at {movements.THRESHOLD:.0%} of peak line-of-sight speed",
+        "planning_wall_time_s": t_plan,
+        "simulation_wall_time_s": series["wall_time_s"],
+        "steps": int(len(series["t"]) - 1),
+        "newton_iterations_total": int(series["iterations"].sum()),
+    }
+    if main:
+        res["peak_force_in_movement_N"] = main["peak_force_N"]
+    return res, series

@@ -1,0 +1,270 @@
+"""Activation profiles that move the eye: the paper's MR ramp and a pulse-slide-step with
+antagonist inhibition found by the program for a requested gaze shift.
+
+Physiology (Robinson 1964, 1970; Sparks 2002): an agonist motoneuron burst (pulse) overcomes
+the viscous orbit, a slide decays it, a tonic step holds the new position; the antagonist is
+silenced during the pulse (Sherrington's reciprocal innervation). Edges are smoothed over
+EDGE s (a raised cosine) because a motoneuron population does not switch in zero time, and
+because a jump in activation is a shock the implicit solver has to cut into sub-steps.
+
+Profiles are plain data (JSON-able) so a publisher, the node and replay can share them.
+"""
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+EDGE = 2e-3  # s, rise/fall time of every activation change
+
+# agonist / antagonist of each direction, in the orbit frame of the eye (REP-103: +yaw = left)
+_HORIZONTAL = {"left": {"left": ("LR", "MR"), "right": ("MR", "LR")},
+               "right": {"left": ("MR", "LR"), "right": ("LR", "MR")}}
+_VERTICAL = {"up": ("SR", "IR"), "down": ("IR", "SR")}
+
+
+def agonist_antagonist(direction, eye="left"):
+    """(agonist, antagonist) rectus for a gaze shift; the recti alone (no obliques)."""
+    if direction in ("left", "right"):
+        return _HORIZONTAL[eye][direction]
+    if direction in _VERTICAL:
+        return _VERTICAL[direction]
+    raise ValueError(f"direction must be left, right, up or down, got {direction!r}")
+
+
+def direction_vector(direction):
+    """Unit (yaw, pitch) of a direction: +yaw is left, +pitch is down (ros_interface.md)."""
+    return {"left": (1.0, 0.0), "right": (-1.0, 0.0), "down": (0.0, 1.0), "up": (0.0, -1.0)}[direction]
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * x)
+
+
+@dataclass
+class PulseStep:
+    """One muscle's activation: `base` until t0; rises over EDGE to `pulse`, held to t1; then
+    slides to `step`: step + (pulse - step) exp(-(t - t1) / tau) (tau = 0: over EDGE)."""
+    base: float
+    t0: float = 0.0
+    pulse: float = None
+    t1: float = 0.0
+    step: float = None
+    tau: float = 0.0
+
+    def __post_init__(self):
+        self.pulse = self.base if self.pulse is None else self.pulse
+        self.step = self.pulse if self.step is None else self.step
+
+    def __call__(self, t):
+        if t < self.t1:
+            a = self.base + (self.pulse - self.base) * _smoothstep((t - self.t0) / EDGE)
+        elif self.tau > 0:
+            a = self.step + (self.pulse - self.step) * np.exp(-(t - self.t1) / self.tau)
+        else:
+            a = self.pulse + (self.step - self.pulse) * _smoothstep((t - self.t1) / EDGE)
+        return float(min(max(a, 0.0), 1.0))
+
+    def settled(self):
+        """Time after which the activation is within 1e-4 of its step."""
+        gap = abs(self.pulse - self.step)
+        if self.tau > 0 and gap > 1e-4:
+            return self.t1 + self.tau * np.log(gap / 1e-4)
+        return self.t1 + EDGE
+
+
+@dataclass
+class Ramp:
+    """Linear ramp from `start` to `stop` over `duration` s beginning at t0."""
+    start: float
+    stop: float
+    t0: float
+    duration: float
+
+    def __call__(self, t):
+        x = min(max((t - self.t0) / self.duration, 0.0), 1.0)
+        return float(self.start + (self.stop - self.start) * x)
+
+    def settled(self):
+        return self.t0 + self.duration
+
+
+_KINDS = {"pulse_step": PulseStep, "ramp": Ramp}
+
+
+@dataclass
+class ActivationProfile:
+    """Activations of every muscle as functions of time; info says how it was made."""
+    segments: dict          # muscle -> PulseStep | Ramp
+    info: dict = field(default_factory=dict)
+
+    def __call__(self, t):
+        return {m: s(t) for m, s in self.segments.items()}
+
+    @property
+    def end(self):
+        """When every activation has (practically) stopped changing."""
+        return max(s.settled() for s in self.segments.values())
+
+    def to_dict(self):
+        out = {}
+        for m, s in self.segments.items():
+            kind = next(k for k, c in _KINDS.items() if isinstance(s, c))
+            out[m] = {"kind": kind, **asdict(s)}
+        return {"segments": out, "info": self.info}
+
+    @classmethod
+    def from_dict(cls, d):
+        segs = {}
+        for m, s in d["segments"].items():
+            s = dict(s)
+            segs[m] = _KINDS[s.pop("kind")](**s)
+        return cls(segs, dict(d.get("info", {})))
+
+
+def hold(activations):
+    """Constant activations."""
+    return ActivationProfile({m: PulseStep(float(a)) for m, a in activations.items()}, {"kind": "hold"})
+
+
+def paper_ramp(rest_activations, muscle="MR", start=0.1129, end=0.5, ramp=0.020, t0=0.0):
+    """The paper's saccade: one muscle's activation (w_a with the seed set) ramps linearly
+    from `start` to `end` over `ramp` s at t0; the others hold their resting values."""
+    segs = {m: PulseStep(float(a)) for m, a in rest_activations.items()}
+    segs[muscle] = Ramp(start, end, t0, ramp)
+    return ActivationProfile(segs, {"kind": "paper_ramp", "muscle": muscle, "start": start, "end": end,
+                                    "ramp_s": ramp})
+
+
+# ---------------------------------------------------------------------- planning
+# Main sequence used by the planner's burst duration (Carpenter 1988, "Movements of the
+# eyes", after Baloh et al. 1975 / Yarbus): saccade duration D = 2.2 ms/deg x A + 21 ms.
+DURATION_SLOPE = 2.2e-3   # s/deg
+DURATION_INTERCEPT = 21e-3  # s
+
+
+def main_sequence_duration(amplitude_deg):
+    return DURATION_SLOPE * amplitude_deg + DURATION_INTERCEPT
+
+
+class OutOfRange(ValueError):
+    """The requested gaze cannot be held by the model's recti (activations would leave [0, 1])."""
+
+
+class SaccadePlanner:
+    """Pulse-step (with antagonist inhibition) activations for a gaze shift, from the model.
+
+    step: the tonic activations that hold the target in static equilibrium, with reciprocal
+      innervation (agonist a_r + k, antagonist max(0, a_r - k), the others at rest), k found by a
+      secant search of static FE solves (cached per target);
+    pulse: the agonist bursts at `burst` and the antagonist is silent for the burst duration
+      `pulse_fraction` x main-sequence duration (burst neurons fire for about the saccade's
+      duration, Van Gisbergen et al. 1981), then both go to the step through a slide of time
+      constant `slide_tau`.
+    Nothing is tuned per amplitude: burst, pulse_fraction and slide_tau are the same for all.
+    """
+
+    def __init__(self, sim, burst=0.6, pulse_fraction=0.6, slide_tau=0.010, tolerance_deg=0.05):
+        self.sim = sim
+        self.burst = float(burst)
+        self.pulse_fraction = float(pulse_fraction)
+        self.slide_tau = float(slide_tau)
+        self.tolerance = np.radians(tolerance_deg)
+        self._steps = {}
+        self.static_solves = 0
+
+    # ------------------------------------------------------------------ statics
+    def _static_gaze(self, activations):
+        """Yaw, pitch (rad) of the static equilibrium with `activations`, walked from rest."""
+        from .integrators import NewtonSettings, StaticSolver
+        sim = self.sim
+        m = sim.model
+        rest = sim.rest_activations
+        s = sim._rest_state.copy()
+        s.t = 0.0
+
+        def ramp(t):
+            x = min(max(t, 0.0), 1.0)
+            return {k: rest[k] + (activations[k] - rest[k]) * x for k in rest}
+
+        saved = (m.activation_path, dict(m.activation))
+        m.activation_path = ramp
+        try:
+            s = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True)).solve(s, 1.0, steps=4)
+        finally:
+            m.activation_path = None
+            m.set_activations(saved[1])
+            m.activation_path = saved[0]
+        self.static_solves += 1
+        return m.gaze(s)["fick_rad"][:2]
+
+    def _reciprocal(self, agonist, antagonist, k):
+        rest = self.sim.rest_activations
+        a = dict(rest)
+        a[agonist] = rest[agonist] + k
+        a[antagonist] = max(0.0, rest[antagonist] - k)
+        return a
+
+    def step_activations(self, target_deg, direction):
+        """Tonic activations holding gaze `target_deg` (deg along the direction's axis, from
+        primary) for saccades in `direction`'s axis; raises OutOfRange past the recti's reach."""
+        key = (direction in ("left", "right"), round(float(target_deg), 4))
+        if key in self._steps:
+            return dict(self._steps[key])
+        horizontal = key[0]
+        axis = 0 if horizontal else 1
+        # positive amplitude in the direction of `pos`
+        pos = "left" if horizontal else "down"
+        sign = 1.0 if target_deg >= 0 else -1.0
+        d = pos if sign > 0 else {"left": "right", "down": "up"}[pos]
+        ag, ant = agonist_antagonist(d, self.sim.eye)
+        target = np.radians(abs(target_deg)) * sign
+        if abs(target_deg) < 1e-9:
+            self._steps[key] = dict(self.sim.rest_activations)
+            return dict(self.sim.rest_activations)
+        kmax = 1.0 - self.sim.rest_activations[ag]
+        ks, gs = [0.0], [0.0]  # k -> gaze component (rest is primary)
+        k = min(0.1, kmax)
+        for _ in range(12):
+            g = self._static_gaze(self._reciprocal(ag, ant, k))[axis]
+            ks.append(k)
+            gs.append(g)
+            if abs(g - target) <= self.tolerance:
+                break
+            # secant on the last two points (the gain falls as the agonist shortens)
+            slope = (gs[-1] - gs[-2]) / (ks[-1] - ks[-2])
+            if slope * sign <= 0:
+                raise OutOfRange(f"the recti cannot turn the eye further {d}: at k={k:.3f} the gaze "
+                                 f"is {np.degrees(g):.2f} deg and no longer grows")
+            k_new = k + (target - g) / slope
+            if k_new > kmax:
+                if k >= kmax - 1e-9:
+                    raise OutOfRange(f"gaze {target_deg:.1f} deg ({d}) needs the {ag} beyond activation 1; "
+                                     f"the recti reach {np.degrees(g):.2f} deg")
+                k_new = kmax
+            k = max(k_new, 1e-4)
+        else:
+            raise OutOfRange(f"no step activation found for {target_deg:.2f} deg in 12 static solves")
+        out = self._reciprocal(ag, ant, k)
+        self._steps[key] = out
+        return dict(out)
+
+    # ------------------------------------------------------------------ dynamics
+    def plan(self, amplitude_deg, direction, start_deg=0.0, t0=0.0):
+        """Profile for a saccade of `amplitude_deg` in `direction` starting at t0 from the
+        held position `start_deg` (deg along the same axis: +left / +down, 0 = primary)."""
+        if not amplitude_deg > 0:
+            raise ValueError(f"amplitude must be > 0 deg, got {amplitude_deg}")
+        yaw_pitch = direction_vector(direction)
+        axis_sign = yaw_pitch[0] if yaw_pitch[0] != 0 else yaw_pitch[1]
+        target = start_deg + axis_sign * amplitude_deg
+        start = self.step_activations(start_deg, direction)
+        step = self.step_activations(target, direction)
+        ag, ant = agonist_antagonist(direction, self.sim.eye)
+        t1 = t0 + self.pulse_fraction * main_sequence_duration(amplitude_deg)
+        segs = {m: PulseStep(start[m], t0, start[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
+        segs[ag] = PulseStep(start[ag], t0, max(self.burst, step[ag]), t1, step[ag], self.slide_tau)
+        segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
+        return ActivationProfile(segs, {
+            "kind": "pulse_step", "amplitude_deg": amplitude_deg, "direction": direction,
+            "start_deg": start_deg, "target_deg": target, "agonist": ag, "antagonist": ant,
+            "burst": self.burst, "pulse_s": t1 - t0, "slide_tau_s": self.slide_tau})
