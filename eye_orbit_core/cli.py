@@ -244,7 +244,24 @@ def build_parser():
     fp.add_argument("--plot", help="PNG of data and fit")
     fp.add_argument("--json", help="write the fitted parameters here")
     fp.set_defaults(func=_fit_passive)
+    rp = sub.add_parser("replay", help="re-run the core with a bag's activations; compare with its logged gaze")
+    rp.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")
+    rp.add_argument("--tolerance", type=float, default=1e-9, help="largest allowed gaze difference, rad (default 1e-9)")
+    rp.add_argument("--json", help="write the result to this JSON file")
+    rp.set_defaults(func=_offline("replay_main"))
+    an = sub.add_parser("analyze", help="plots and a JSON summary of the movements in a bag")
+    an.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")
+    an.add_argument("--out", required=True, help="output directory (created)")
+    an.set_defaults(func=_offline("analyze_main"))
     return p
+
+
+def _offline(name):
+    """The bag tools live in eye_orbit_ros.offline (mcap readers); imported only when used."""
+    def run(args):
+        from eye_orbit_ros import offline
+        return getattr(offline, name)(args)
+    return run
 
 
 def main(argv=None):
