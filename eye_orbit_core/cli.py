@@ -115,6 +115,8 @@ def _status(prefix):
 
 def _experiment(args):
     import os
+    if args.name == "saccade":
+        return _experiment_saccade(args)
     from . import eye_geometry
     from .config import ConfigError
     from .model import EyeModel
@@ -158,6 +160,80 @@ def _experiment(args):
         json.dump(result, f, indent=1)
     print(f"  wrote {path} (and .xdmf/.h5 result series for ParaView)")
     return 0
+
+
+def _experiment_saccade(args):
+    import os
+    import numpy as np
+    from .config import ConfigError
+    from .experiments import saccade
+    from .saccade import OutOfRange, SaccadePlanner
+    from .simulation import Simulation
+    if not 0 < args.amplitude <= 40:
+        raise SystemExit(f"eye-orbit experiment saccade: --amplitude must be in (0, 40] deg, got {args.amplitude}")
+    try:
+        sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
+                         progress=_status("resting equilibrium, static solve"))
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"eye-orbit experiment saccade: {e}")
+    os.makedirs(args.out, exist_ok=True)
+    print(f"eye-orbit experiment saccade: model {args.model}, parameter set {args.parameter_set}, "
+          f"dt {sim.dt * 1e3:g} ms", flush=True)
+    try:
+        result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10),
+                                     planner=SaccadePlanner(sim))
+    except OutOfRange as e:
+        raise SystemExit(f"eye-orbit experiment saccade: {e}")
+    base = os.path.join(args.out, "saccade")
+    with open(base + ".json", "w") as f:
+        json.dump(result, f, indent=1)
+    cols = ["t_s", "yaw_rad", "pitch_rad", "roll_rad"] + [f"tension_{m}_N" for m in sim.muscles] + \
+        [f"activation_{m}" for m in sim.muscles]
+    data = np.column_stack([series["t"], series["fick"]] + [series["tension"][m] for m in sim.muscles] +
+                           [series["activation"][m] for m in sim.muscles])
+    np.savetxt(base + ".csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    _plot_saccade(series, result, base + ".png")
+    print(f"  amplitude {result['amplitude_deg']:.2f} deg, duration {result['duration_ms'] or float('nan'):.1f} ms, "
+          f"peak velocity {result['peak_velocity_deg_s']:.0f} deg/s, overshoot {result['overshoot_deg']:.2f} deg")
+    print("  peak tensions (N): " + ", ".join(f"{k} {v:.3f}" for k, v in result["peak_force_N"].items()))
+    print(f"  final gaze (deg): {', '.join(f'{v:.2f}' for v in result['final_gaze_deg'])}")
+    print(f"  wrote {base}.json, .csv, .png")
+    return 0
+
+
+def _every(report, k):
+    return lambda i, n: report(i, n) if i % k == 0 or i == n else None
+
+
+def _plot_saccade(series, result, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from .movements import speed
+    t = series["t"] * 1e3
+    fig, ax = plt.subplots(4, 1, figsize=(6, 9), sharex=True)
+    for i, name in enumerate(("yaw", "pitch", "roll")):
+        ax[0].plot(t, np.degrees(series["fick"][:, i]), label=name)
+    ax[0].set_ylabel("Fick angle (deg)")
+    ax[0].legend()
+    ax[1].plot(t, np.degrees(speed(series["t"], series["line_of_sight"])))
+    ax[1].set_ylabel("gaze speed (deg/s)")
+    for m, v in series["tension"].items():
+        ax[2].plot(t, v, label=m)
+    ax[2].set_ylabel("tension (N)")
+    ax[2].legend(ncol=4)
+    for m, v in series["activation"].items():
+        ax[3].plot(t, v, label=m)
+    ax[3].set_ylabel("activation (-)")
+    ax[3].set_xlabel("time (ms)")
+    ax[0].set_title(f"saccade, {result['model']} / {result['parameter_set']}: "
+                    f"{result['amplitude_deg']:.1f} deg, {result['peak_velocity_deg_s']:.0f} deg/s")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _plot_forced_duction(result, path):
@@ -232,7 +308,11 @@ def build_parser():
     me.add_argument("--out", required=True, help="output file, .npz or .vtu")
     me.set_defaults(func=_mesh)
     ex = sub.add_parser("experiment", help="run an experiment on the eye model")
-    ex.add_argument("name", choices=["rest", "forced-duction"])
+    ex.add_argument("name", choices=["rest", "forced-duction", "saccade"])
+    ex.add_argument("--amplitude", type=float, default=14.0, help="saccade amplitude, deg (calibrated set)")
+    ex.add_argument("--direction", choices=["left", "right", "up", "down"], default=None,
+                    help="saccade direction in the orbit frame (default: toward the nose)")
+    ex.add_argument("--dt", type=float, default=None, help="time step, ms (default: the parameter set's)")
     ex.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
     ex.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
     ex.add_argument("--out", required=True, help="output directory")

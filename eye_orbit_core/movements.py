@@ -55,7 +55,7 @@ def detect(t, los, threshold=THRESHOLD, min_peak=np.radians(MIN_PEAK_DEG_S), for
         while j + 1 < n and fast[j + 1]:
             j += 1
         peak = v[i:j + 1].max()
-        a, b = i, j  # widen to where the speed falls below threshold x peak
+        a = b = i + int(np.argmax(v[i:j + 1]))  # from the peak out to threshold x peak
         while a > 0 and v[a - 1] >= threshold * peak:
             a -= 1
         while b + 1 < n and v[b + 1] >= threshold * peak:
@@ -64,7 +64,7 @@ def detect(t, los, threshold=THRESHOLD, min_peak=np.radians(MIN_PEAK_DEG_S), for
             a = out[-1][0]
             out.pop()
         out.append((a, b))
-        i = b + 1
+        i = max(b, j) + 1
     return [_describe(t, los, v, a, b, forces) for a, b in out]
 
 
