@@ -194,7 +194,6 @@ def end_to_end_and_latency():
         time.sleep(0.05)
     rest_mr = fut.result().values[0].double_array_value[1]
     time.sleep(3.0)
-    t_hold0 = time.monotonic()
     with lock:
         n0 = len(recv)
     time.sleep(8.0)

@@ -13,7 +13,6 @@ outputs -> messages (and the built-in MCAP recorder). Threads:
   service callbacks, so the executor is never blocked).
 """
 import math
-import os
 import re
 import sys
 import threading
@@ -25,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
+from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -46,6 +45,7 @@ NODE_NAME = "eye_dynamics"
 MAX_LAG_S = 0.5          # wall seconds behind schedule after which pacing re-anchors (no long bursts)
 WARN_THROTTLE_S = 2.0    # throttled warnings: at most one per problem every 2 s
 WARN_RTF_FRACTION = 0.9  # diagnostics WARN below 90 % of the target real-time factor
+RTF_WINDOW_S = 5.0       # measured real-time factor: over the paced step starts of the last 5 s (at least 3)
 _MUSCLE_TOPIC = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 
 
@@ -210,9 +210,7 @@ class EyeDynamics(Node):
         self._stats = deque(maxlen=100000)  # (wall_time, iterations, residual, substeps) per step
         self._last = None                   # last StepReport
         self._t_pub_ns = 0                  # sim time of the last published output (diagnostics stamp)
-        self._paused_total = 0.0
-        self._paused_at = time.monotonic() if self._paused else None
-        self._diag_prev = None
+        self._starts = deque()  # (wall, sim time) at each paced step start, for the measured factor
         self._step_index = 0
         self._warned = {}
 
@@ -375,15 +373,14 @@ class EyeDynamics(Node):
         with self._lock:
             if req.data:
                 if not self._paused:
-                    self._paused, self._paused_at = True, time.monotonic()
+                    self._paused = True
                 res.success, res.message = True, f"paused at t = {self.sim.t:.6f} s"
             elif self._error:
                 res.success = False
                 res.message = f"cannot resume: the solver failed ({self._error}); call ~/reset first"
             else:
                 if self._paused:
-                    self._paused_total += time.monotonic() - self._paused_at
-                    self._paused, self._paused_at, self._reanchor = False, None, True
+                    self._paused, self._reanchor = False, True
                 res.success, res.message = True, f"running from t = {self.sim.t:.6f} s"
             self._lock.notify_all()
         if req.data:
@@ -438,7 +435,6 @@ class EyeDynamics(Node):
             with self._lock:
                 self._error = f"internal error: {type(e).__name__}: {e}"
                 self._paused = True
-                self._paused_at = time.monotonic()
             raise
 
     def _loop(self):
@@ -452,6 +448,7 @@ class EyeDynamics(Node):
                 request = self._requests.popleft() if self._requests else None
                 if request is None and self._reanchor:
                     anchor_wall, anchor_sim, self._reanchor = time.monotonic(), self.sim.t, False
+                    self._starts.clear()
                 rtf = self._rtf
                 if request is None and rtf > 0.0:
                     now = time.monotonic()
@@ -461,6 +458,9 @@ class EyeDynamics(Node):
                         continue
                     if now - due > MAX_LAG_S:
                         anchor_wall, anchor_sim = now, self.sim.t
+            if request is None:
+                with self._lock:
+                    self._starts.append((time.monotonic(), self.sim.t))
             if request is not None:
                 kind, done = request
                 result = (False, f"{kind} failed")
@@ -512,7 +512,7 @@ class EyeDynamics(Node):
                 self.counters["solver_failures"] += 1
                 self._error = msg
                 if not self._paused:
-                    self._paused, self._paused_at = True, time.monotonic()
+                    self._paused = True
             self._flush_bag()
             return False, msg
         self._step_index += 1
@@ -535,7 +535,6 @@ class EyeDynamics(Node):
             self._timed_out = False
             self._reanchor = True
             self._step_index = 0
-            self._diag_prev = None
         msg = "reset to the resting equilibrium at t = 0"
         if self.recorder is not None:
             self._bag_index += 1
@@ -633,16 +632,17 @@ class EyeDynamics(Node):
         real-time factor while running, ERROR while paused after a solver failure)."""
         now = time.monotonic()
         with self._lock:
-            run_wall = now - self._paused_total - ((now - self._paused_at) if self._paused_at is not None else 0.0)
             sim_t = self.sim.t
             stats = list(self._stats)
             self._stats.clear()
-            prev, self._diag_prev = self._diag_prev, (run_wall, sim_t)
+            while len(self._starts) > 3 and self._starts[0][0] < now - RTF_WINDOW_S:
+                self._starts.popleft()
+            starts = list(self._starts)
             paused, error, rtf, c, last = self._paused, self._error, self._rtf, dict(self.counters), self._last
             stamp_ns = self._t_pub_ns
         measured = None
-        if prev is not None and run_wall - prev[0] > 0.05 and sim_t >= prev[1]:
-            measured = (sim_t - prev[1]) / (run_wall - prev[0])
+        if len(starts) >= 3 and starts[-1][0] - starts[0][0] > 0.05:
+            measured = (starts[-1][1] - starts[0][1]) / (starts[-1][0] - starts[0][0])
         st = DiagnosticStatus(name=f"{self.get_name()}: simulation",
                               hardware_id=f"eye_orbit/{self.sim.model_name}/{self.sim.model_hash}")
         if error:

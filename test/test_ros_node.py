@@ -371,23 +371,36 @@ def test_reset_and_pacing(node, probe):
     assert r.success and "_1.mcap" in r.message, r.message
     js = probe.wait_for(lambda: (m := probe.latest_joint()) and t_of(m) == 0.0 and m, 10, "state at t = 0")
     assert abs(js.position[0]) < 1e-3
-    target = 0.01  # rest steps take 20-100 ms on 2 loaded cores: 1 ms per 100 ms wall is comfortable
+    # measure first what the solver can do now (rest steps: 20 ms idle, 100+ ms on a loaded machine)
+    node.state["after_reset"] = time.monotonic()
+    assert probe.pause(False).success  # real_time_factor is still 0: as fast as possible
+    time.sleep(1.0)
+    since = time.monotonic()
+    time.sleep(3.0)
+    msgs = probe.messages(f"{NS}/joint_states", since)
+    fastest = (t_of(msgs[-1][1]) - t_of(msgs[0][1])) / (msgs[-1][0] - msgs[0][0])
+    target = float(f"{min(0.01, 0.5 * fastest):.2g}")  # comfortably reachable
+    print(f"pacing: as fast as possible {fastest:.4f}, target {target}")
     (res,) = probe.set_params(real_time_factor=target)
     assert res.successful, res.reason
-    node.state["after_reset"] = time.monotonic()
-    assert probe.pause(False).success
-    time.sleep(1.0)
+    time.sleep(1.5)
     since = time.monotonic()
     time.sleep(6.0)
     msgs = probe.messages(f"{NS}/joint_states", since)
-    assert len(msgs) >= 40, len(msgs)
-    (w0, m0), (w1, m1) = msgs[0], msgs[-1]
-    measured = (t_of(m1) - t_of(m0)) / (w1 - w0)
+    assert len(msgs) >= 20, len(msgs)
+    # least-squares slope of receive time against stamp: each state goes out when its step ends, and
+    # step durations vary, so the two end points alone carry one step's jitter
+    sim_t = [t_of(m) for _, m in msgs]
+    wall = [w for w, _ in msgs]
+    ms, mw = sum(sim_t) / len(sim_t), sum(wall) / len(wall)
+    slope = sum((a - ms) * (b - mw) for a, b in zip(sim_t, wall)) / sum((a - ms) ** 2 for a in sim_t)
+    measured = 1.0 / slope
     assert abs(measured / target - 1) < 0.05, measured
     stamps = [t_of(m) for _, m in msgs]
     assert all(abs(b - a - DT) < 1e-9 for a, b in zip(stamps, stamps[1:])), "a step was skipped or shortened"
     d = probe.wait_for(lambda: probe.diagnostics(since + 2.0), 5, "diagnostics")
     assert d[0] == DiagnosticStatus.OK and d[2]["state"] == "running", d
+    print(f"pacing: measured {measured:.5f} from the states, {d[2]['measured_real_time_factor']} in diagnostics")
     assert abs(float(d[2]["measured_real_time_factor"]) / target - 1) < 0.05, d[2]
     # a target the solver cannot meet: WARN, and it still never skips a step
     (res,) = probe.set_params(real_time_factor=50.0)
