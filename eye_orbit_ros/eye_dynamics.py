@@ -306,7 +306,7 @@ class EyeDynamics(Node):
         return SetParametersResult(successful=True)
 
     def all_parameters(self):
-        return {name: p.value for name, p in sorted(self._parameters.items())}
+        return {name: p.value for name, p in sorted(self.get_parameters_by_prefix("").items())}
 
     # ------------------------------------------------------------------ commands
     def _queue(self, topic, values, msg):
