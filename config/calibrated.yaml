@@ -29,6 +29,13 @@ contact: {E: 54.5 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 5 Pa s}
 globe:
   density: 1036 kg/m^3    # 7.5 g globe of the open eye models (upat)
   radius: 12 mm
+  # Suspension of the globe centre: Tenon's capsule, the check ligaments and the obliques (not in
+  # the mesh; their net pull is anterior) keep the globe from being pulled back into the fat by
+  # the recti's 4 x 80 mN. Without it the globe retracts 2 mm and the recti rest 7 % short, on
+  # the steep part of their exponential length-tension curve, where they cannot hold 14 deg.
+  # 2000 N/m: 0.14 mm retraction at rest (in vivo the globe translates < 1 mm over the
+  # oculomotor range). Forced duction with it: paper 0.107 / coarse 0.118 N*mm/deg nasal (docs/model.md).
+  suspension_stiffness: 2000 N/m
 dynamics:
   mass_damping: 0 1/s
   rho_inf: 0.8
