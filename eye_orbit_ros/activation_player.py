@@ -159,6 +159,7 @@ def main(argv=None):
     import rclpy
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.duration import Duration
+    from rclpy.exceptions import ParameterException, ROSInterruptException
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
@@ -176,7 +177,10 @@ def main(argv=None):
     log = node.get_logger()
 
     def declare(name, default, text, **kw):
-        return node.declare_parameter(name, default, ParameterDescriptor(description=text, read_only=True, **kw)).value
+        try:
+            return node.declare_parameter(name, default, ParameterDescriptor(description=text, read_only=True, **kw)).value
+        except ParameterException as e:  # wrong type or out of range: one line, not a traceback
+            raise SourceError(f"parameter {name}: {e}") from None
 
     code = 0
     try:
@@ -213,6 +217,7 @@ def main(argv=None):
             log.info(f"waiting for {wait_subs} subscriber(s) on {topic}")
             while stop["sig"] is None and pub.get_subscription_count() < wait_subs:
                 rclpy.spin_once(node, timeout_sec=0.05)
+        waiting_since = time.monotonic()
         sim = {"base": None, "now": None}
 
         def on_clock(msg):
@@ -243,15 +248,19 @@ def main(argv=None):
                 rclpy.spin_once(node, timeout_sec=wait)
             else:
                 rclpy.spin_once(node, timeout_sec=0.05)
+                if sim["now"] is None and time.monotonic() - waiting_since > 10.0:
+                    waiting_since = time.monotonic()
+                    log.info("no /clock message yet (is eye_dynamics running with publish_clock true?)")
         if stop["sig"] is not None:
             log.info(f"interrupted ({signal.Signals(stop['sig']).name}); {sched.i} rows of this pass published")
         else:
             pub.wait_for_all_acked(timeout=Duration(seconds=2.0))
             log.info(f"done: {len(times)} rows published")
     except SourceError as e:
-        log.error(str(e))
-        print(f"activation_player: error: {e}", file=sys.stderr)
+        log.error(str(e))  # one line on stderr (and in the ROS log)
         code = 2
+    except (KeyboardInterrupt, ROSInterruptException):  # a signal before our handlers took over
+        pass
     finally:
         node.destroy_node()
         if rclpy.ok():

@@ -16,7 +16,6 @@ plain virtualenv (the ``eye-orbit`` console script).
 from __future__ import annotations
 
 import json
-import math
 import re
 import sys
 import time

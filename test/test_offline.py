@@ -6,8 +6,6 @@ without starting the node, so these tests check the offline tools against the lo
 One short run on the coarse mesh (module fixture) serves every test.
 """
 import json
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
