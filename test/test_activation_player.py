@@ -239,3 +239,26 @@ def test_player_sigint_is_quiet(tmp_path):
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0 and "Traceback" not in err, out + err
+
+
+def test_player_loop_repeats_until_signalled(ros, tmp_path):
+    _require_exe()
+    csv_path = write_csv(tmp_path / "rows.csv")
+    got = []
+    sub = _subscribe(ros, "/player_test/loop", got)
+    proc = _start(f"source:={csv_path}", "clock:=wall", "topic:=/player_test/loop", "loop:=true", "rate_scale:=4.0")
+    sent = {"done": False}
+
+    def each():
+        if len(got) >= 2 * len(ROWS) + 1 and not sent["done"]:
+            sent["done"] = True
+            proc.send_signal(signal.SIGINT)
+    try:
+        out, err = _spin_until_exit(ros, proc, timeout=60, each=each)
+    finally:
+        ros[2].destroy_subscription(sub)
+    assert sent["done"], f"only {len(got)} rows before the player exited: {err}"
+    assert proc.returncode == 0 and "Traceback" not in err, out + err
+    values = [v for _, v in got]
+    expected = [list(r[1:]) for r in ROWS]
+    assert values[:2 * len(ROWS) + 1] == expected + expected + expected[:1]
