@@ -163,8 +163,15 @@ class SaccadePlanner:
     Nothing is tuned per amplitude: burst, pulse_fraction and slide_tau are the same for all.
     """
 
-    def __init__(self, sim, burst=0.6, pulse_fraction=0.6, slide_tau=0.010, tolerance_deg=0.05):
+    def __init__(self, sim, burst=0.6, pulse_fraction=0.6, slide_tau=0.010, tolerance_deg=0.05,
+                 search=True, settle=0.040, progress=None):
         self.sim = sim
+        self.search = search
+        self.landing_tolerance_deg = 0.25
+        self.max_trials = 6
+        self._amplitude = 0.0
+        self.settle = float(settle)
+        self.progress = progress
         self.burst = float(burst)
         self.pulse_fraction = float(pulse_fraction)
         self.slide_tau = float(slide_tau)
@@ -175,6 +182,10 @@ class SaccadePlanner:
     # ------------------------------------------------------------------ statics
     def _static_gaze(self, activations):
         """Yaw, pitch (rad) of the static equilibrium with `activations`, walked from rest."""
+        return self.sim.model.gaze(self.static_state(activations))["fick_rad"][:2]
+
+    def static_state(self, activations):
+        """The static equilibrium with `activations`, walked from rest."""
         from .integrators import NewtonSettings, StaticSolver
         sim = self.sim
         m = sim.model
@@ -195,7 +206,7 @@ class SaccadePlanner:
             m.set_activations(saved[1])
             m.activation_path = saved[0]
         self.static_solves += 1
-        return m.gaze(s)["fick_rad"][:2]
+        return s
 
     def _reciprocal(self, agonist, antagonist, k):
         rest = self.sim.rest_activations
@@ -260,11 +271,103 @@ class SaccadePlanner:
         start = self.step_activations(start_deg, direction)
         step = self.step_activations(target, direction)
         ag, ant = agonist_antagonist(direction, self.sim.eye)
-        t1 = t0 + self.pulse_fraction * main_sequence_duration(amplitude_deg)
-        segs = {m: PulseStep(start[m], t0, start[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
-        segs[ag] = PulseStep(start[ag], t0, max(self.burst, step[ag]), t1, step[ag], self.slide_tau)
-        segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
-        return ActivationProfile(segs, {
-            "kind": "pulse_step", "amplitude_deg": amplitude_deg, "direction": direction,
-            "start_deg": start_deg, "target_deg": target, "agonist": ag, "antagonist": ant,
-            "burst": self.burst, "pulse_s": t1 - t0, "slide_tau_s": self.slide_tau})
+        guess = self.pulse_fraction * main_sequence_duration(amplitude_deg)
+        info = {"kind": "pulse_step", "amplitude_deg": amplitude_deg, "direction": direction,
+                "start_deg": start_deg, "target_deg": target, "agonist": ag, "antagonist": ant,
+                "burst": self.burst, "slide_tau_s": self.slide_tau}
+
+        def make(pulse_s):
+            t1 = t0 + pulse_s
+            segs = {m: PulseStep(start[m], t0, start[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
+            segs[ag] = PulseStep(start[ag], t0, max(self.burst, step[ag]), t1, step[ag], self.slide_tau)
+            segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
+            return ActivationProfile(segs, dict(info, pulse_s=pulse_s))
+
+        if not self.search or abs(start_deg) > 1e-9:
+            # the dynamic search starts from rest; from other positions the rule is used
+            return make(guess)
+        self._amplitude = amplitude_deg
+        pulse_s, report = self._search_pulse(make, guess, target, direction, t0)
+        prof = make(pulse_s)
+        prof.info["search"] = report
+        return prof
+
+    def _search_pulse(self, make, guess, target_deg, direction, t0):
+        """Pulse duration that lands the eye on the target: one probe run holds the pulse and
+        keeps the state at every step; each candidate duration restarts from its snapshot and
+        runs the slide-step for `settle` s; the landing error (gaze at the end minus target) is
+        zeroed by regula falsi on the step grid. The pulse is simulated once, not per trial."""
+        sim = self.sim
+        axis = 0 if direction in ("left", "right") else 1
+        sign = 1.0 if direction in ("left", "down") else -1.0
+        target = np.radians(target_deg)
+        dt = sim.dt
+        t_max = 2.5 * guess
+        probe = make(10.0)  # a pulse that does not end
+        sim.reset()
+        snaps = {}
+        n_max = int(np.ceil((t0 + t_max) / dt))
+        for k in range(n_max):
+            snaps[k] = sim.state.copy(), dict(sim._lengths)
+            sim.set_activations(probe(sim.t))
+            sim.step()
+            g = sim.model.gaze(sim.state)["fick_rad"][axis]
+            if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
+                n_max = k + 1
+                break
+        snaps[n_max] = sim.state.copy(), dict(sim._lengths)
+        steps_used = n_max
+
+        def landing(n):
+            """Gaze error (rad, along the direction) after a pulse ending at step n."""
+            nonlocal steps_used
+            prof = make(n * dt - t0)
+            sim.reset()
+            sim.state = snaps[n][0].copy()
+            sim._lengths = dict(snaps[n][1])
+            for _ in range(int(round(self.settle / dt))):
+                sim.set_activations(prof(sim.t))
+                sim.step()
+                steps_used += 1
+            return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
+
+        n0 = int(np.ceil(t0 / dt)) + 1
+        tol = np.radians(self.landing_tolerance_deg)
+        trials = {}
+
+        def trial(n):
+            if n not in trials:
+                trials[n] = landing(n)
+                if self.progress:
+                    self.progress(len(trials))
+            return trials[n]
+
+        hi = n_max
+        if trial(hi) < 0:
+            best = hi  # even the longest pulse falls short: say so, use it
+        else:
+            # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
+            # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
+            lo, e_lo = n0, -abs(np.radians(self._amplitude))
+            n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
+            while hi - lo > 1 and len(trials) < self.max_trials:
+                e = trial(n)
+                if abs(e) <= tol:
+                    break
+                if e < 0:
+                    lo, e_lo = n, e
+                else:
+                    hi = n
+                e_hi = trials[hi]
+                n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
+                n = min(max(n, lo + 1), hi - 1)
+                if n in trials:  # the interpolation repeats itself: halve instead
+                    n = (lo + hi) // 2
+                    if n in trials:
+                        break
+            best = min(trials, key=lambda k: abs(trials[k]))
+        sim.reset()
+        return best * dt - t0, {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
+                                "converged": bool(abs(trials[best]) <= tol),
+                                "landing_error_deg": float(np.degrees(trials[best])),
+                                "steps": steps_used}

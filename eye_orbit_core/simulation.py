@@ -88,8 +88,12 @@ class Simulation:
             raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
         spec = model_spec(model)
         self.model_name = spec["name"]
-        self.parameter_set = parameter_set
-        self.cfg = config_mod.load(parameter_set)
+        if isinstance(parameter_set, dict):  # a validated config (experiments' variations)
+            self.cfg = parameter_set
+            self.parameter_set = str(parameter_set.get("parameter_set", "custom"))
+        else:
+            self.parameter_set = parameter_set
+            self.cfg = config_mod.load(parameter_set)
         self.eye = eye
         mesh = _load_mesh(spec["mesh"], eye)
         self.model = EyeModel(mesh, self.cfg)

@@ -63,13 +63,14 @@ def default_direction(eye):
     return "right" if eye == "left" else "left"
 
 
-def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None):
-    """Run one saccade from rest; returns (result dict, time series)."""
+def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, profile=None):
+    """Run one saccade from rest (with `profile`, or the one profile_for makes); returns
+    (result dict, time series)."""
     direction = direction or default_direction(sim.eye)
-    sim.reset()
     t_plan = time.perf_counter()
-    prof = profile_for(sim, amplitude_deg, direction, planner)
+    prof = profile or profile_for(sim, amplitude_deg, direction, planner)
     t_plan = time.perf_counter() - t_plan
+    sim.reset()
     series = simulate(sim, prof, prof.end + SETTLE, progress)
     moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
     main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
