@@ -383,8 +383,6 @@ class EyeDynamics(Node):
                     self._paused, self._reanchor = False, True
                 res.success, res.message = True, f"running from t = {self.sim.t:.6f} s"
             self._lock.notify_all()
-        if req.data:
-            self._flush_bag()
         return res
 
     async def _request(self, kind):
@@ -392,6 +390,8 @@ class EyeDynamics(Node):
         single-threaded executor keeps serving everything else meanwhile."""
         done = Future()
         with self._lock:
+            if not self._thread.is_alive():
+                return False, f"the physics thread is not running ({self._error or 'stopped'})"
             self._requests.append((kind, done))
             self._lock.notify_all()
         return await done
@@ -440,6 +440,10 @@ class EyeDynamics(Node):
     def _loop(self):
         anchor_wall = anchor_sim = 0.0
         while True:
+            with self._lock:
+                idle = not self._stop and not self._requests and self._paused
+            if idle:
+                self._flush_bag()  # paused: close the current chunk, so a hard kill loses nothing
             with self._lock:
                 while not self._stop and not self._requests and self._paused:
                     self._lock.wait()
@@ -513,7 +517,6 @@ class EyeDynamics(Node):
                 self._error = msg
                 if not self._paused:
                     self._paused = True
-            self._flush_bag()
             return False, msg
         self._step_index += 1
         with self._lock:
@@ -539,8 +542,13 @@ class EyeDynamics(Node):
         if self.recorder is not None:
             self._bag_index += 1
             self._close_bag()
-            self._open_bag(rotated_log_path(self._bag_first, self._bag_index))
-            msg += f"; recording continues in {self.recorder.path}"
+            try:
+                self._open_bag(rotated_log_path(self._bag_first, self._bag_index))
+                msg += f"; recording continues in {self.recorder.path}"
+            except StartupError as e:
+                self.recorder = None
+                msg += f"; recording stopped: {e}"
+                self.get_logger().error(f"recording stopped: {e}")
         self._publish_outputs(self.sim.outputs(), 0)
         self.get_logger().info(msg)
         return msg
