@@ -10,8 +10,9 @@ ARGS  ?=
 setup:
 	bash scripts/setup.sh
 
+# the node (coarse model, recording) driven by saccade_generator, then the bag's analysis
 demo: setup
-	$(VENV)/bin/eye-orbit demo $(ARGS)
+	$(PY) -m eye_orbit_ros.demo $(ARGS)
 
 test: setup
 	$(PY) -m pytest -q test $(ARGS)

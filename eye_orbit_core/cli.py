@@ -117,6 +117,8 @@ def _experiment(args):
     import os
     if args.name == "saccade":
         return _experiment_saccade(args)
+    if args.name in ("fat-deformation", "fat-modulus-sweep", "pretension-sweep"):
+        return _experiment_sweep(args)
     from . import eye_geometry
     from .config import ConfigError
     from .model import EyeModel
@@ -199,6 +201,80 @@ def _experiment_saccade(args):
     print(f"  final gaze (deg): {', '.join(f'{v:.2f}' for v in result['final_gaze_deg'])}")
     print(f"  wrote {base}.json, .csv, .png")
     return 0
+
+
+def _experiment_sweep(args):
+    """fat-deformation, fat-modulus-sweep, pretension-sweep: JSON, CSV and a plot each."""
+    import csv
+    import os
+    import numpy as np
+    from .config import ConfigError
+    from .saccade import OutOfRange
+    os.makedirs(args.out, exist_ok=True)
+    base = os.path.join(args.out, args.name)
+    print(f"eye-orbit experiment {args.name}: model {args.model}, parameter set {args.parameter_set}", flush=True)
+    try:
+        if args.name == "fat-deformation":
+            from .experiments import fat_deformation
+            from .simulation import Simulation
+            sim = Simulation(args.model, args.parameter_set, progress=_status("resting equilibrium, static solve"))
+            result = fat_deformation.run(sim, progress=_status("gaze position"))
+            rows = result["points"]
+            for band, b in result["bands"].items():
+                print(f"  {band} mm behind the sclera: fraction 3D {b['fraction_3d_mean']:.3f}, "
+                      f"2D {b['fraction_2d_mean']:.3f} (target {b['target'][0]}-{b['target'][1]})")
+        elif args.name == "fat-modulus-sweep":
+            from .experiments import fat_modulus_sweep
+            result, runs = fat_modulus_sweep.run(args.model, args.parameter_set, args.amplitude, args.direction,
+                                                 progress=_status("case"))
+            rows = [{k: v for k, v in c.items() if not isinstance(v, (dict, list))} for c in result["cases"]]
+            for c in result["cases"]:
+                print(f"  E {c['intraconal_E_Pa']:.0f} Pa: gaze difference {c['gaze_difference_max_rad']:.2e} rad, "
+                      f"fat rotation difference {c['fat_rotation_difference_rad']}")
+            _plot_runs({f"E = {E:.0f} Pa": r["series"] for E, r in sorted(runs.items())}, base + ".png",
+                       f"fat modulus sweep, {args.model} / {args.parameter_set}")
+        else:
+            from .experiments import pretension_sweep
+            result, series = pretension_sweep.run(args.model, args.parameter_set, args.amplitude, args.direction,
+                                                  progress=_status("case"))
+            rows = result["cases"]
+            for c in rows:
+                print(f"  SR/IR {c['vertical_pretension_N'] * 1e3:.0f} mN: horizontal "
+                      f"{c['horizontal_displacement_deg']:.3f} deg, vertical {c['vertical_displacement_deg']:.3f} deg")
+            _plot_runs({f"SR/IR {T * 1e3:.0f} mN": s for T, s in series.items()}, base + ".png",
+                       f"pretension sweep, {args.model} / {args.parameter_set}")
+    except (ConfigError, ValueError, FileNotFoundError, OutOfRange) as e:
+        raise SystemExit(f"eye-orbit experiment {args.name}: {e}")
+    with open(base + ".json", "w") as f:
+        json.dump(result, f, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+    rows = [{k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in r.items()} for r in rows]
+    with open(base + ".csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"  wrote {base}.json, .csv" + ("" if args.name == "fat-deformation" else ", .png"))
+    return 0
+
+
+def _plot_runs(series_by_label, path, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    fig, ax = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
+    for label, s in series_by_label.items():
+        ax[0].plot(s["t"] * 1e3, np.degrees(s["fick"][:, 0]), label=label)
+        ax[1].plot(s["t"] * 1e3, np.degrees(s["fick"][:, 1]), label=label)
+    ax[0].set_ylabel("horizontal: yaw (deg)")
+    ax[1].set_ylabel("vertical: pitch (deg)")
+    ax[1].set_xlabel("time (ms)")
+    ax[0].set_title(title)
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _every(report, k):
@@ -308,7 +384,8 @@ def build_parser():
     me.add_argument("--out", required=True, help="output file, .npz or .vtu")
     me.set_defaults(func=_mesh)
     ex = sub.add_parser("experiment", help="run an experiment on the eye model")
-    ex.add_argument("name", choices=["rest", "forced-duction", "saccade"])
+    ex.add_argument("name", choices=["rest", "forced-duction", "saccade", "fat-deformation", "fat-modulus-sweep",
+                                     "pretension-sweep"])
     ex.add_argument("--amplitude", type=float, default=14.0, help="saccade amplitude, deg (calibrated set)")
     ex.add_argument("--direction", choices=["left", "right", "up", "down"], default=None,
                     help="saccade direction in the orbit frame (default: toward the nose)")

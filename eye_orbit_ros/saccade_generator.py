@@ -10,7 +10,8 @@ Parameters: model, parameter_set, eye (the node's; the planner steps the same mo
 mode (pulse_step | paper_ramp), axis (horizontal | vertical), targets_deg (positions along the
 axis, +left / +down, 0 = primary; the default [-14, 0] looks 14 deg right then back),
 or amplitude_deg + direction for one saccade (used when targets_deg is empty), start_delay and
-interval (s of simulated time), repeat, topic, burst, pulse_fraction, slide_tau.
+interval (s of simulated time, counted from the first /clock tick the generator sees), repeat,
+topic, burst, pulse_fraction, slide_tau.
 """
 import signal
 import sys
@@ -88,7 +89,7 @@ class SaccadeGenerator(Node):
         self.pub = self.create_publisher(Float64MultiArray, p["topic"], qos)
         self.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(
             depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST))
-        self.cycle = 0
+        self.offset = 0.0
         self.done = False
         self.last_t = None
         self.get_logger().info(f"ready: {len(self.sequence.items)} movement(s), waiting for /clock")
@@ -126,10 +127,13 @@ class SaccadeGenerator(Node):
         return Sequence(items, rest)
 
     def _on_clock(self, msg):
-        t = msg.clock.sec + 1e-9 * msg.clock.nanosec
-        if self.last_t is not None and t < self.last_t - 1e-9:
-            self.cycle = 0  # the node was reset: start over
-        self.last_t = t
+        now = msg.clock.sec + 1e-9 * msg.clock.nanosec
+        if self.last_t is None or now < self.last_t - 1e-9:
+            # the schedule starts at the first tick seen (planning may take longer than the node
+            # has been running), and starts over when the node is reset (its clock jumps back)
+            self.offset = now
+        self.last_t = now
+        t = now - self.offset
         local = t
         if self.p["repeat"] and self.period > 0 and abs(self.final) < 1e-9:
             # the pass ends where it began (primary), so it can be repeated as is

@@ -1,0 +1,58 @@
+"""Fat modulus sweep (paper Table 3, Figs 8-9): the same saccade with the intraconal fat's
+Young's modulus at 200, 300 and 400 Pa. The paper finds the gaze changes by ~1e-4 rad while
+the fat itself rotates measurably differently.
+
+Every case runs the baseline case's activation profile (the middle modulus) from its own
+resting equilibrium; reported per case: the largest gaze difference to the baseline over the
+trajectory (rad, rotation angle between the two line-of-sight vectors at equal times) and the
+rotation of the followed fat points (fat_deformation) at the end, and its difference.
+"""
+import copy
+import time
+
+import numpy as np
+
+from .. import movements
+from ..simulation import Simulation
+from . import fat_deformation
+from . import saccade as saccade_exp
+
+MODULI_PA = (200.0, 300.0, 400.0)
+
+
+def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, direction=None, progress=None,
+        moduli=MODULI_PA, baseline=300.0):
+    from .. import config as config_mod
+    t0 = time.perf_counter()
+    base_cfg = config_mod.load(parameter_set)
+    order = [baseline] + [E for E in moduli if E != baseline]
+    profile, runs = None, {}
+    for i, E in enumerate(order):
+        cfg = copy.deepcopy(base_cfg)
+        cfg["fat"]["intraconal"]["E"] = float(E)
+        sim = Simulation(model, cfg)
+        if profile is None:
+            profile = saccade_exp.profile_for(sim, amplitude_deg, direction)
+        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=profile)
+        pts = fat_deformation.fat_points(sim)
+        rot = {band: fat_deformation.rotation_angles(sim, sim.state, nodes)[0] for band, (nodes, _) in pts.items()}
+        runs[E] = {"result": res, "series": series, "fat_rotation_rad": rot}
+        if progress:
+            progress(i + 1, len(order))
+    ref = runs[baseline]
+    cases = []
+    for E in moduli:
+        r = runs[E]
+        n = min(len(r["series"]["t"]), len(ref["series"]["t"]))
+        dgaze = movements.angle_between(r["series"]["line_of_sight"][:n], ref["series"]["line_of_sight"][:n])
+        cases.append({
+            "intraconal_E_Pa": E,
+            "amplitude_deg": r["result"]["amplitude_deg"],
+            "peak_velocity_deg_s": r["result"]["peak_velocity_deg_s"],
+            "final_gaze_deg": r["result"]["final_gaze_deg"],
+            "gaze_difference_max_rad": float(dgaze.max()),
+            "fat_rotation_rad": {b: float(np.mean(v)) for b, v in r["fat_rotation_rad"].items()},
+            "fat_rotation_difference_rad": {b: float(np.mean(v - ref["fat_rotation_rad"][b]))
+                                            for b, v in r["fat_rotation_rad"].items()},
+        })
+    return {"baseline_E_Pa": baseline, "cases": cases, "wall_time_s": time.perf_counter() - t0}, runs

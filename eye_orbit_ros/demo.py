@@ -1,0 +1,117 @@
+"""The main job, end to end (what `make demo` runs; launch/demo.launch.py does the same on a
+ROS 2 install): start `saccade_generator` (it plans its saccades on the model), then
+`eye_dynamics` (coarse model, recording a bag) as separate processes through the installed
+executables, exactly as `ros2 run` would; when the generator has finished its sequence, stop
+the node with SIGINT (the bag is finalized), analyse the bag and print a summary.
+"""
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _exe(install, name):
+    path = Path(install) / "eye_orbit_ros" / "lib" / "eye_orbit_ros" / name
+    if not os.access(path, os.X_OK):
+        raise SystemExit(f"demo: {path} is missing; run scripts/setup.sh (colcon build) first")
+    return str(path)
+
+
+def _pump(proc, prefix, lines, ready=None, word=None):
+    """Echo a child's output with a prefix; set `ready` when `word` appears."""
+    for raw in proc.stdout:
+        line = raw.rstrip()
+        lines.append(line)
+        print(f"[{prefix}] {line}", flush=True)
+        if ready is not None and word in line:
+            ready.set()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--install", default=str(ROOT / "install"), help="colcon install base")
+    ap.add_argument("--out", default=str(ROOT / "bags" / "demo"), help="directory for the bag and the analysis")
+    ap.add_argument("--model", default="coarse")
+    ap.add_argument("--targets", default="-10.0,0.0", help="horizontal gaze targets, deg (+left), comma separated")
+    ap.add_argument("--real-time-factor", type=float, default=1.0)
+    ap.add_argument("--timeout", type=float, default=3600.0, help="give up after this many wall seconds")
+    args = ap.parse_args(argv)
+    try:
+        targets = [float(x) for x in args.targets.split(",") if x.strip()]
+    except ValueError:
+        raise SystemExit(f"demo: --targets must be numbers separated by commas, got {args.targets!r}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))  # no cross-talk with other runs
+    env.update(PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
+    t_start = time.perf_counter()
+    gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", "-p", f"model:={args.model}",
+               "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
+    node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", "-p", f"model:={args.model}",
+                "-p", "log.enabled:=true", "-p", f"log.path:={out}/",
+                "-p", f"real_time_factor:={args.real_time_factor}"]
+    print("demo: " + " ".join(gen_cmd), flush=True)
+    gen = subprocess.Popen(gen_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ready, gen_lines, node_lines = threading.Event(), [], []
+    threading.Thread(target=_pump, args=(gen, "saccade_generator", gen_lines, ready, "ready:"), daemon=True).start()
+    node = None
+    try:
+        while not ready.wait(1.0):
+            if gen.poll() is not None:
+                raise SystemExit(f"demo: saccade_generator exited with {gen.returncode} before it was ready")
+            if time.perf_counter() - t_start > args.timeout:
+                raise SystemExit("demo: timed out while the generator planned")
+        print("demo: " + " ".join(node_cmd), flush=True)
+        node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        threading.Thread(target=_pump, args=(node, "eye_dynamics", node_lines), daemon=True).start()
+        t_run = time.perf_counter()
+        while gen.poll() is None:
+            time.sleep(0.5)
+            if node.poll() is not None:
+                raise SystemExit(f"demo: eye_dynamics exited with {node.returncode} during the run")
+            if time.perf_counter() - t_start > args.timeout:
+                raise SystemExit("demo: timed out")
+        wall = time.perf_counter() - t_run
+    finally:
+        for p in (gen, node):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in (gen, node):
+            if p is not None:
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    if node.returncode != 0:
+        raise SystemExit(f"demo: eye_dynamics ended with exit code {node.returncode}")
+    bags = sorted(out.glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    if not bags:
+        raise SystemExit(f"demo: no bag was written in {out}")
+    bag = bags[-1]
+    from .offline import analyze
+    summary = analyze(bag, out / bag.stem, log=lambda s: print(f"demo: {s}"))
+    print("\n=== eye-orbit demo summary ===")
+    print(f"bag: {bag}  ({summary['bag']['duration_s']:.3f} s simulated, "
+          f"{sum(summary['bag']['message_counts'].values())} messages)")
+    rtf = summary.get("real_time_factor_measured")
+    print(f"real-time factor: target {args.real_time_factor:g}, measured "
+          f"{rtf if rtf is None else format(rtf, '.3f')} (wall time of the run {wall:.1f} s)")
+    for i, mv in enumerate(summary["movements"], 1):
+        forces = ", ".join(f"{k} {v:.3f}" for k, v in (mv.get("peak_force_N") or {}).items())
+        print(f"saccade {i}: {mv['amplitude_deg']:.2f} deg {mv['direction']}, duration {mv['duration_ms']:.1f} ms, "
+              f"peak velocity {mv['peak_velocity_deg_s']:.0f} deg/s; peak tensions (N): {forces}")
+    if not summary["movements"]:
+        print("no saccade was detected in the bag")
+    print(f"analysis: {out / bag.stem} (plots, summary.json)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
