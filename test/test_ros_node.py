@@ -15,6 +15,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -499,23 +500,35 @@ def test_sigint_leaves_complete_bag(node, probe, bag_dir):
     for m in live:
         r = recorded[(m.header.stamp.sec, m.header.stamp.nanosec)]
         assert list(r.position) == list(m.position) and list(r.effort) == list(m.effort)
-    # the independent reader agrees
+    assert set(first.topics) == set(OUTPUT_TOPICS) | {"/diagnostics", f"{NS}/activations", f"{NS}/activation/MR"}
+    assert set(second.topics) == set(OUTPUT_TOPICS) | {"/diagnostics", f"{NS}/activations"}  # the flood
+    # latest value wins: at most one command per topic and step start, each the resting values
+    flood = second.topics[f"{NS}/activations"]
+    assert 0 < len(flood) == len({t for t, _ in flood}) <= len(second.topics[f"{NS}/joint_states"])
+    assert all(list(m.data) == node.state["rest"] for _, m in flood)
+    # the independent reader agrees, value for value
     from rosbags.highlevel import AnyReader
-    d = bag_dir / "rosbags"
-    d.mkdir()
-    shutil.copy(bags[1], d / bags[1].name)
-    write_rosbag2_metadata_yaml(d / bags[1].name)
-    n = {}
-    with AnyReader([d]) as reader:
-        for conn, t, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)
-            n[conn.topic] = n.get(conn.topic, 0) + 1
-            if conn.topic == f"{NS}/joint_states":
-                r = recorded[(msg.header.stamp.sec, msg.header.stamp.nanosec)]
-                assert list(msg.position) == list(r.position)
-    # rosbags 0.10.9 skips chunks whose first log time is 0 (storage_mcap.py: `message_start_time != 0`);
-    # the node keeps t = 0 messages in chunks of their own, so exactly those are missing there
-    assert n == {t: sum(1 for lt, _ in v if lt > 0) for t, v in second.topics.items()}
+    for k, (path, bag) in enumerate(zip(bags, (first, second))):
+        d = bag_dir / f"rosbags{k}"
+        d.mkdir()
+        shutil.copy(path, d / path.name)
+        write_rosbag2_metadata_yaml(d / path.name)
+        mine = {t: {lt: m for lt, m in v} for t, v in bag.topics.items()}
+        n = {}
+        with AnyReader([d]) as reader:
+            for conn, t, raw in reader.messages():
+                msg = reader.deserialize(raw, conn.msgtype)
+                n[conn.topic] = n.get(conn.topic, 0) + 1
+                r = mine[conn.topic][t]
+                if conn.topic in (f"{NS}/joint_states", f"{NS}/muscle_states"):
+                    assert list(msg.position) == list(r.position) and list(msg.effort) == list(r.effort)
+                elif conn.topic in (f"{NS}/muscle_forces", f"{NS}/activations", f"{NS}/activation/MR"):
+                    assert list(np.atleast_1d(msg.data)) == list(np.atleast_1d(r.data))
+                elif conn.topic == f"{NS}/gaze":
+                    assert (msg.quaternion.x, msg.quaternion.w) == (r.quaternion.x, r.quaternion.w)
+        # rosbags 0.10.9 skips chunks whose first log time is 0 (storage_mcap.py: `message_start_time != 0`);
+        # the node keeps t = 0 messages in chunks of their own, so exactly those are missing there
+        assert n == {t: c for t, v in bag.topics.items() if (c := sum(1 for lt, _ in v if lt > 0))}
 
 
 # ------------------------------------------------------------------ own processes
