@@ -509,8 +509,10 @@ class EyeDynamics(Node):
         self._take_commands(t_ns)
         try:
             rep = sim.step()
-        except ConvergenceError as e:
-            msg = f"Newton failed at t = {sim.t:.6f} s after step halving ({e}); paused at the last good state"
+        except Exception as e:  # noqa: BLE001 - Simulation.step keeps the last good state on any failure
+            what = ("Newton failed at t = {:.6f} s after step halving" if isinstance(e, ConvergenceError)
+                    else f"the solver raised {type(e).__name__} at t = {{:.6f}} s").format(sim.t)
+            msg = f"{what} ({e}); paused at the last good state"
             self.get_logger().error(msg + "; call ~/reset to continue")
             with self._lock:
                 self.counters["solver_failures"] += 1
