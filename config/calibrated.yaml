@@ -29,13 +29,14 @@ contact: {E: 54.5 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 5 Pa s}
 globe:
   density: 1036 kg/m^3    # 7.5 g globe of the open eye models (upat)
   radius: 12 mm
-  # Suspension of the globe centre: Tenon's capsule, the check ligaments and the obliques (not in
-  # the mesh; their net pull is anterior) keep the globe from being pulled back into the fat by
-  # the recti's 4 x 80 mN. Without it the globe retracts 2 mm and the recti rest 7 % short, on
-  # the steep part of their exponential length-tension curve, where they cannot hold 14 deg.
-  # 2000 N/m: 0.14 mm retraction at rest (in vivo the globe translates < 1 mm over the
-  # oculomotor range). Forced duction with it: paper 0.107 / coarse 0.118 N*mm/deg nasal (docs/model.md).
-  suspension_stiffness: 2000 N/m
+  # Globe retraction stiffness (along the primary line of sight only): Tenon's capsule, the check
+  # ligaments and the obliques (not in the mesh; their net pull is anterior) keep the recti's
+  # 4 x 80 mN from pulling the globe back into the fat. Without it the globe retracts 2 mm and the
+  # recti rest 7 % short, on the steep part of their exponential length-tension curve, where they
+  # cannot turn the eye 14 deg. Sideways the globe stays free, so the horizontal and vertical
+  # pairs can balance at equal pretension. 2000 N/m: about 0.15 mm retraction at rest (in vivo
+  # the globe translates < 1 mm over the oculomotor range). docs/model.md
+  retraction_stiffness: 2000 N/m
 dynamics:
   mass_damping: 0 1/s
   rho_inf: 0.8

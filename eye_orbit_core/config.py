@@ -51,7 +51,7 @@ SCHEMA = {
     "globe": {
         "density": Q("density", 100.0, 5000.0),
         "radius": Q("length", 0.005, 0.02),
-        "suspension_stiffness": Q("stiffness", 0.0, 1e6),
+        "retraction_stiffness": Q("stiffness", 0.0, 1e6),
     },
     "dynamics": {
         "mass_damping": Q("rate", 0.0, 1e4),
@@ -60,7 +60,7 @@ SCHEMA = {
     },
 }
 
-OPTIONAL = {("muscle", "max_active_stress"), ("description",), ("globe", "suspension_stiffness")}
+OPTIONAL = {("muscle", "max_active_stress"), ("description",), ("globe", "retraction_stiffness")}
 
 
 def _check(node, schema, path, where):

@@ -84,8 +84,8 @@ class EyeModel:
         g = self.cfg["globe"]
         self.globe = RigidBody.sphere("globe", mesh.node_sets["globe_surface"], g["radius"], g["density"])
         self.problem.add_rigid_body(self.globe)
-        if g.get("suspension_stiffness", 0.0) > 0:
-            self.problem.add_body_spring("globe", g["suspension_stiffness"])
+        if g.get("retraction_stiffness", 0.0) > 0:  # along the primary line of sight (x) only
+            self.problem.add_body_spring("globe", [g["retraction_stiffness"], 0.0, 0.0])
         self.activation = {m: 0.0 for m in self.muscles}  # physiological activation (or w_a for seed)
         self.activation_path = None  # optional t -> {muscle: activation}, overrides `activation`
         for m in self.muscles:

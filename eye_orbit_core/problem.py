@@ -128,12 +128,14 @@ class Problem:
         self._body_torques.append((b, _as_fn(torque, (3,))))
 
     def add_body_spring(self, body, stiffness):
-        """A linear spring (N/m) pulling a body's centre back to its reference position:
-        a suspension that resists translation only (the globe's Tenon capsule and ligaments)."""
+        """A linear spring (N/m) pulling a body's centre back to its reference position: a
+        suspension that resists translation only (the globe's Tenon capsule and ligaments).
+        stiffness: a number (all directions) or 3 numbers (along x, y, z)."""
         b = self.body_index(body) if isinstance(body, str) else body
-        if not stiffness >= 0:
+        k = np.broadcast_to(np.asarray(stiffness, float), (3,)).copy()
+        if not np.all(k >= 0):
             raise ValueError(f"spring stiffness must be >= 0 N/m, got {stiffness}")
-        self._body_springs[b] = float(stiffness)
+        self._body_springs[b] = k
 
     def set_activation(self, region, value):
         """Activation w_a of a region's elements: a constant or a function of time."""
@@ -408,11 +410,11 @@ class Problem:
         for bi, fn in self._body_torques:
             if bi == i:
                 r[d + 3:d + 6] -= Rt @ fn(t)
-        k_s = self._body_springs.get(i, 0.0)
+        k_s = self._body_springs.get(i, np.zeros(3))
         r[d:d + 3] += k_s * bs.c
         if not want_K:
             return
-        K[:3, :3] += k_s * np.eye(3)
+        K[:3, :3] += np.diag(k_s)
         if dynamic:
             K[:3, :3] += (cM + aM * cV) * b.mass * np.eye(3)
             K[3:, 3:] += (cM + aM * cV) * J
@@ -458,7 +460,7 @@ class Problem:
         pot = -np.sum(self.external_node_forces(state.t) * u)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             pot -= b.mass * self.gravity @ bs.c
-            pot += 0.5 * self._body_springs.get(i, 0.0) * bs.c @ bs.c
+            pot += 0.5 * np.sum(self._body_springs.get(i, np.zeros(3)) * bs.c * bs.c)
         for bi, fn, off in self._body_forces:
             bs = state.bodies[bi]
             x = bs.c if off is None else bs.c + bs.R @ off - off

@@ -177,6 +177,7 @@ class SaccadePlanner:
         self.slide_tau = float(slide_tau)
         self.tolerance = np.radians(tolerance_deg)
         self._steps = {}
+        self._last_static = None  # (activations, state) of the last static solve
         self.static_solves = 0
 
     # ------------------------------------------------------------------ statics
@@ -185,27 +186,29 @@ class SaccadePlanner:
         return self.sim.model.gaze(self.static_state(activations))["fick_rad"][:2]
 
     def static_state(self, activations):
-        """The static equilibrium with `activations`, walked from rest."""
+        """The static equilibrium with `activations`, walked from the last one found (the
+        secant's candidates are close to each other) or from rest."""
         from .integrators import NewtonSettings, StaticSolver
         sim = self.sim
         m = sim.model
-        rest = sim.rest_activations
-        s = sim._rest_state.copy()
+        start, s = self._last_static or (sim.rest_activations, sim._rest_state)
+        s = s.copy()
         s.t = 0.0
 
         def ramp(t):
             x = min(max(t, 0.0), 1.0)
-            return {k: rest[k] + (activations[k] - rest[k]) * x for k in rest}
+            return {k: start[k] + (activations[k] - start[k]) * x for k in start}
 
         saved = (m.activation_path, dict(m.activation))
         m.activation_path = ramp
         try:
-            s = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True)).solve(s, 1.0, steps=4)
+            solver = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True))
+            s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)
         finally:
-            m.activation_path = None
-            m.set_activations(saved[1])
             m.activation_path = saved[0]
+            m.set_activations(saved[1])
         self.static_solves += 1
+        self._last_static = (dict(activations), s)
         return s
 
     def _reciprocal(self, agonist, antagonist, k):

@@ -30,7 +30,7 @@ def two_material_problem(volumetric, dynamic, seed=1):
     inertia = np.diag([1e-8, 2e-8, 3e-8])
     pb.add_rigid_body(RigidBody("body", mesh.node_sets["xmax"], 1e-3, inertia, np.array([0.02, 0.005, 0.005])))
     pb.add_body_force("body", [1e-3, 2e-3, 0.0], point=[0.02, 0.01, 0.01])
-    pb.add_body_spring("body", 50.0)  # a suspension of the body's centre
+    pb.add_body_spring("body", [50.0, 20.0, 0.0])  # a suspension of the body's centre
     pb.set_activation("muscle", 0.2)
     state = pb.initial_state()
     dd = 3e-4 * rng.standard_normal(pb.n_dofs)
