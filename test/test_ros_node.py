@@ -580,11 +580,12 @@ def test_real_newton_failure_pauses_keeps_state(tmp_path):
         time.sleep(0.5)
         results = []
         for _ in range(4):
+            since = time.monotonic()
             r = p.step()
             results.append(r)
             if not r.success:
                 break
-            good = p.wait_for(lambda: p.latest_joint(), 10, "joint_states")
+            good = p.wait_for(lambda: p.latest_joint(since), 10, "joint_states of the step")
         assert len(results) >= 2 and not results[-1].success, [r.message for r in results]
         assert "Newton failed" in results[-1].message and "last good state" in results[-1].message
         since = time.monotonic()
