@@ -156,14 +156,15 @@ class SaccadePlanner:
     step: the tonic activations that hold the target in static equilibrium, with reciprocal
       innervation (agonist a_r + k, antagonist max(0, a_r - k), the others at rest), k found by a
       secant search of static FE solves (cached per target);
-    pulse: the agonist bursts at `burst` and the antagonist is silent for the burst duration
-      `pulse_fraction` x main-sequence duration (burst neurons fire for about the saccade's
-      duration, Van Gisbergen et al. 1981), then both go to the step through a slide of time
-      constant `slide_tau`.
-    Nothing is tuned per amplitude: burst, pulse_fraction and slide_tau are the same for all.
+    pulse: the agonist bursts at `burst` (1 = maximal recruitment, as motoneurons do in
+      saccades) and the antagonist is silent; the pulse duration is searched on the FE model
+      so that the eye lands on the target (`_search_pulse`; from rest only; from another held
+      position, or with search=False, it is `pulse_fraction` x the main-sequence duration);
+      then both muscles slide to the step with time constant `slide_tau`.
+    Nothing is tuned per amplitude: burst, slide_tau and the search rule are the same for all.
     """
 
-    def __init__(self, sim, burst=0.6, pulse_fraction=0.6, slide_tau=0.010, tolerance_deg=0.05,
+    def __init__(self, sim, burst=1.0, pulse_fraction=0.6, slide_tau=0.010, tolerance_deg=0.05,
                  search=True, settle=0.040, progress=None):
         self.sim = sim
         self.search = search

@@ -68,7 +68,7 @@ class SaccadeGenerator(Node):
         d("interval", 0.3, _range(0.05, 60.0, "s of simulated time between saccade onsets"))
         d("repeat", False, ParameterDescriptor(description="cycle through the targets forever"))
         d("topic", "/eye_dynamics/activations", ParameterDescriptor(read_only=True))
-        d("burst", 0.6, _range(0.0, 1.0, "agonist activation during the pulse"))
+        d("burst", 1.0, _range(0.0, 1.0, "agonist activation during the pulse (1: maximal recruitment)"))
         d("pulse_fraction", 0.6, _range(0.1, 1.5, "pulse duration / main-sequence duration"))
         d("slide_tau", 0.010, _range(0.0, 0.2, "s, pulse-to-step slide time constant"))
         p = {n: self.get_parameter(n).value for n in
