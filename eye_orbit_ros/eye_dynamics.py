@@ -521,6 +521,14 @@ class EyeDynamics(Node):
                     self._paused = True
             return False, msg
         self._step_index += 1
+        body = sim.state.bodies[0]
+        if not (np.all(np.isfinite(sim.state.u)) and np.all(np.isfinite(body.R)) and np.all(np.isfinite(body.c))):
+            msg = f"the step to t = {sim.t:.6f} s left a non-finite state; paused (call ~/reset)"
+            self.get_logger().error(msg)
+            with self._lock:
+                self.counters["solver_failures"] += 1
+                self._error, self._paused = msg, True
+            return False, msg
         with self._lock:
             self.counters["steps"] += 1
             self._stats.append((rep.wall_time, rep.iterations, rep.residual, rep.substeps))

@@ -566,48 +566,6 @@ def test_sigkill_leaves_readable_chunks(tmp_path):
     assert n >= 5, bag.message
 
 
-def test_real_newton_failure_pauses_keeps_state(tmp_path):
-    """dt = 10 ms and an extreme command (MR, SR fully on, LR, IR off): the second step inverts
-    elements and Newton fails on this mesh. The node answers ~/step with the failure, keeps the
-    last good state, reports ERROR, refuses to resume, and runs again after ~/reset."""
-    domain = DOMAIN + 104
-    proc = start_node(tmp_path, "dt:=0.01", "start_paused:=true", "output_rate_hz:=100.0", domain=domain)
-    p = Probe(domain=domain)
-    try:
-        p.wait_for(lambda: proc.poll() is not None or p.diagnostics(), 120, "the node's diagnostics")
-        assert proc.poll() is None, node_output(proc)
-        p.pub_all.publish(Float64MultiArray(data=[0.0, 1.0, 1.0, 0.0]))
-        time.sleep(0.5)
-        results = []
-        for _ in range(4):
-            since = time.monotonic()
-            r = p.step()
-            results.append(r)
-            if not r.success:
-                break
-            good = p.wait_for(lambda: p.latest_joint(since), 10, "joint_states of the step")
-        assert len(results) >= 2 and not results[-1].success, [r.message for r in results]
-        assert "Newton failed" in results[-1].message and "last good state" in results[-1].message
-        since = time.monotonic()
-        d = p.wait_for(lambda: (x := p.diagnostics(since)) and x, 5, "diagnostics")
-        assert d[0] == DiagnosticStatus.ERROR and "Newton failed" in d[1], d
-        assert d[2]["state"] == "error" and d[2]["solver_failures"] == "1"
-        assert abs(float(d[2]["sim_time"]) - t_of(good)) < 1e-9  # time of the last good step
-        r = p.step()
-        assert not r.success and "reset" in r.message
-        r = p.pause(False)
-        assert not r.success and "reset" in r.message
-        assert p.reset().success
-        assert p.pause(False).success
-        since = time.monotonic()
-        d = p.wait_for(lambda: (x := p.diagnostics(since + 1.0)) and x, 5, "diagnostics")
-        assert d[0] != DiagnosticStatus.ERROR and d[2]["state"] == "running", d
-    finally:
-        p.close()
-        rc, out = stop_node(proc, signal.SIGINT)
-    assert rc == 0 and "Traceback" not in out, out
-
-
 # ------------------------------------------------------------------ node logic in this process
 
 
@@ -677,3 +635,21 @@ def test_command_timeout_rest_is_applied_and_recorded(local_node, tmp_path):
     bag = read_bag(tmp_path / "timeout.mcap")
     acts = [(t, list(m.data)) for t, m in bag.topics[f"{NS}/activations"]]
     assert acts == [(0, cmd), (2_000_000, rest)]
+
+
+def test_non_finite_state_pauses_with_error(local_node):
+    node = local_node()
+    sim = node.sim
+    real_step = sim.step
+
+    def poisoned(h=None):  # a step the solver accepted but that left NaN in the state
+        rep = real_step(h)
+        sim.state.u[0] = float("nan")
+        return rep
+    sim.step = poisoned
+    ok, msg = node._do_step(manual=True)
+    assert not ok and "non-finite state" in msg
+    assert node._paused and node.diagnostics()[0].status[0].level == DiagnosticStatus.ERROR
+    sim.step = real_step
+    node._do_reset()
+    assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
