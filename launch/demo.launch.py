@@ -15,13 +15,16 @@ from launch_ros.parameter_descriptions import ParameterValue
 def generate_launch_description():
     rtf = LaunchConfiguration("real_time_factor")
     log_path = LaunchConfiguration("log_path")
+    # the generator plans its activations on the same model as the node's
+    same_model = {name: ParameterValue(LaunchConfiguration(name), value_type=str)
+                  for name in ("model", "parameter_set", "eye")}
     eye = Node(
         package="eye_orbit_ros",
         executable="eye_dynamics",
         name="eye_dynamics",
         output="screen",
         emulate_tty=True,
-        parameters=[{
+        parameters=[same_model, {
             "real_time_factor": ParameterValue(rtf, value_type=float),
             "log.enabled": True,
             "log.path": ParameterValue(log_path, value_type=str),
@@ -34,8 +37,12 @@ def generate_launch_description():
         name="saccade_generator",
         output="screen",
         emulate_tty=True,
+        parameters=[same_model],  # publishes to /eye_dynamics/activations, follows /clock
     )
     return LaunchDescription([
+        DeclareLaunchArgument("model", default_value="coarse", description="preset or model YAML"),
+        DeclareLaunchArgument("parameter_set", default_value="calibrated", description="calibrated or seed"),
+        DeclareLaunchArgument("eye", default_value="left", description="left or right"),
         DeclareLaunchArgument("real_time_factor", default_value="0.02",
                               description="simulated s per wall s (0 = as fast as possible)"),
         DeclareLaunchArgument("log_path", default_value="",
