@@ -181,10 +181,11 @@ def _experiment_saccade(args):
     os.makedirs(args.out, exist_ok=True)
     print(f"eye-orbit experiment saccade: model {args.model}, parameter set {args.parameter_set}, "
           f"dt {sim.dt * 1e3:g} ms", flush=True)
+    from .integrators import ConvergenceError
     try:
         result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10),
                                      planner=SaccadePlanner(sim))
-    except OutOfRange as e:
+    except (OutOfRange, ConvergenceError) as e:
         raise SystemExit(f"eye-orbit experiment saccade: {e}")
     base = os.path.join(args.out, "saccade")
     with open(base + ".json", "w") as f:
@@ -209,6 +210,7 @@ def _experiment_sweep(args):
     import os
     import numpy as np
     from .config import ConfigError
+    from .integrators import ConvergenceError
     from .saccade import OutOfRange
     os.makedirs(args.out, exist_ok=True)
     base = os.path.join(args.out, args.name)
@@ -243,7 +245,7 @@ def _experiment_sweep(args):
                       f"{c['horizontal_displacement_deg']:.3f} deg, vertical {c['vertical_displacement_deg']:.3f} deg")
             _plot_runs({f"SR/IR {T * 1e3:.0f} mN": s for T, s in series.items()}, base + ".png",
                        f"pretension sweep, {args.model} / {args.parameter_set}")
-    except (ConfigError, ValueError, FileNotFoundError, OutOfRange) as e:
+    except (ConfigError, ValueError, FileNotFoundError, OutOfRange, ConvergenceError) as e:
         raise SystemExit(f"eye-orbit experiment {args.name}: {e}")
     with open(base + ".json", "w") as f:
         json.dump(result, f, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))

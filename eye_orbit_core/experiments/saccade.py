@@ -1,7 +1,12 @@
 """The saccade experiment: a gaze shift driven by an activation profile, measured as the
 oculomotor literature measures saccades (movements.py).
 
-seed set: the paper's MR ramp (w_a 0.1129 -> 0.5 in 20 ms, the other recti at rest);
+seed set: the paper's MR ramp, w_a 0.1129 -> 0.5 in 20 ms, the other recti at rest. Taken
+literally it cannot start from the pretensioned rest: 80 mN needs w_a = 0.557 on the MR with the
+seed constants (physics.md 3.1), so the literal ramp begins with a drop of w_a from 0.557 to 0.1129
+in one step, which inverts elements of the seed's 17.92 Pa muscles. The experiment therefore
+runs the paper's increment (+0.3871 in 20 ms) from the MR's resting w_a; `literal=True` runs the
+printed numbers;
 calibrated set: the planner's pulse-step with antagonist inhibition (saccade.py).
 """
 import time
@@ -49,10 +54,13 @@ def simulate(sim, profile, t_end, progress=None):
     return out
 
 
-def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None):
+def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=False):
     """The experiment's activation profile for the simulation's parameter set."""
     if sim.parameter_set == "seed" or sim.cfg.get("parameter_set") == "seed":
-        return paper_ramp(sim.rest_activations, t0=LEAD)
+        if literal:
+            return paper_ramp(sim.rest_activations, t0=LEAD)
+        a0 = sim.rest_activations["MR"]
+        return paper_ramp(sim.rest_activations, start=a0, end=a0 + (0.5 - 0.1129), t0=LEAD)
     direction = direction or default_direction(sim.eye)
     planner = planner or SaccadePlanner(sim)
     return planner.plan(amplitude_deg, direction, t0=LEAD)
