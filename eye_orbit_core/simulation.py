@@ -21,7 +21,7 @@ from . import eye_geometry, units
 from .gaze import fick_angles, line_of_sight
 from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, StaticSolver
 from .model import EyeModel
-from .rigid import quaternion
+from .rigid import log_so3, quaternion
 
 __all__ = ["Simulation", "StepReport", "ConvergenceError", "model_spec", "cache_dir"]
 
@@ -81,6 +81,8 @@ class StepReport:
 
 class Simulation:
     """One eye, stepped in time with generalized-alpha from its resting equilibrium."""
+
+    MAX_TURN_PER_STEP = 0.2  # rad: 11 deg in one step, 11,000 deg/s at dt = 1 ms
 
     def __init__(self, model="coarse", parameter_set="calibrated", eye="left", dt=None, rho_inf=None,
                  use_cache=True, progress=None, newton=None):
@@ -192,6 +194,12 @@ class Simulation:
         t0 = time.perf_counter()
         new = self.integrator.advance(self.state, h)
         stats = self.integrator.last_stats
+        # Newton can converge to a non-physical root after a violent command (the globe spun
+        # through several radians in one step): refuse it instead of carrying it on
+        turn = float(np.linalg.norm(log_so3(self.state.bodies[0].R.T @ new.bodies[0].R)))
+        if not np.isfinite(turn) or turn > self.MAX_TURN_PER_STEP or not np.all(np.isfinite(new.u)):
+            raise ConvergenceError(f"non-physical step: the globe turned {turn:.3g} rad in {h:g} s "
+                                   f"(more than {self.MAX_TURN_PER_STEP} rad); the state was not accepted")
         lengths = self.model.muscle_lengths(new)
         self._length_rates = {k: (lengths[k] - self._lengths[k]) / h for k in self.muscles}
         self._lengths = lengths
