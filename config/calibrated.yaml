@@ -29,14 +29,11 @@ contact: {E: 54.5 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 5 Pa s}
 globe:
   density: 1036 kg/m^3    # 7.5 g globe of the open eye models (upat)
   radius: 12 mm
-  # Globe retraction stiffness (along the primary line of sight only): Tenon's capsule, the check
-  # ligaments and the obliques (not in the mesh; their net pull is anterior) keep the recti's
-  # 4 x 80 mN from pulling the globe back into the fat. Without it the globe retracts 2 mm and the
-  # recti rest 7 % short, on the steep part of their exponential length-tension curve, where they
-  # cannot turn the eye 14 deg. Sideways the globe stays free, so the horizontal and vertical
-  # pairs can balance at equal pretension. 2000 N/m: about 0.15 mm retraction at rest (in vivo
-  # the globe translates < 1 mm over the oculomotor range). docs/model.md
-  retraction_stiffness: 2000 N/m
+  # retraction_stiffness (N/m, along the line of sight; default 0) is available but off: with
+  # 2000 N/m the recti rest near their reference length and can hold 14 deg (without it they rest
+  # 7 % short and the static reach is about 10 deg), but at primary gaze the horizontal pair can
+  # then no longer balance at equal tension (LR 87.6 / MR 72.8 mN on the coarse mesh, outside the
+  # +-5 % pretension target). docs/validation.md
 dynamics:
   mass_damping: 0 1/s
   rho_inf: 0.8
