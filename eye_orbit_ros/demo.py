@@ -56,7 +56,8 @@ def main(argv=None):
                "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
     node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", "-p", f"model:={args.model}",
                 "-p", "log.enabled:=true", "-p", f"log.path:={out}/",
-                "-p", f"real_time_factor:={args.real_time_factor}"]
+                "-p", f"real_time_factor:={args.real_time_factor}",
+                "-p", "output_rate_hz:=1000.0"]  # /clock every step: the generator follows it
     print("demo: " + " ".join(gen_cmd), flush=True)
     gen = subprocess.Popen(gen_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ready, gen_lines, node_lines = threading.Event(), [], []

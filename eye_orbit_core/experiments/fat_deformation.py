@@ -51,7 +51,7 @@ def rotation_angles(sim, state, nodes):
     return ang3, ang2
 
 
-def run(sim, targets_deg=(-14.0, -10.0, -5.0, 5.0, 10.0, 14.0), progress=None, planner=None):
+def run(sim, targets_deg=(-10.0, -5.0, 5.0, 10.0), progress=None, planner=None):
     """Static gaze positions (deg yaw, +left) -> fractions per band and point."""
     t0 = time.perf_counter()
     planner = planner or SaccadePlanner(sim)
