@@ -202,16 +202,23 @@ def test_replay_errors(bag, tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def truncated(bag, tmp_path_factory):
-    data = bag.read_bytes()
+    """The bag cut in the middle of a chunk half-way through, as a hard kill leaves it (the first
+    chunks hold the schemas, so the cut keeps about a third of the state samples)."""
+    from mcap.reader import make_reader
+    with open(bag, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    k = len(chunks) // 2
+    assert k >= 3, len(chunks)
+    cut = chunks[k].chunk_start_offset + chunks[k].chunk_length // 2
     path = tmp_path_factory.mktemp("cut") / "cut.mcap"
-    path.write_bytes(data[:int(len(data) * 0.45)])
+    path.write_bytes(bag.read_bytes()[:cut])
     return path
 
 
 def test_truncated_bag_replays_finished_chunks(bag, truncated, tmp_path):
     full = read_bag(bag)
     cut = read_bag(truncated)
-    assert cut.truncated
+    assert cut.truncated and 0 < cut.chunks < read_bag(bag).chunks
     n = len(cut.topics[f"{P}/gaze"])
     assert 5 < n < len(full.topics[f"{P}/gaze"])
     # through the console script, as a user runs it (also checks a fresh process replays exactly)
