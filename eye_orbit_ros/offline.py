@@ -305,9 +305,18 @@ def replay(path, tolerance=1e-9, progress=None, log=print):
         "max_difference_rad": float(diff[worst]), "worst_time_s": float(g_t[worst] * 1e-9),
         "rms_difference_rad": float(np.sqrt(np.mean(diff ** 2))),
         "tolerance_rad": float(tolerance), "passed": bool(diff[worst] <= tolerance),
+        "recorded_version": str(md.get("version", "")), "version": _version(),
         "build_s": build_s, "wall_time_s": run_s, "wall_time_per_step_ms": 1e3 * run_s / max(n_steps, 1),
     }
     return result
+
+
+def _version():
+    try:
+        from importlib.metadata import version
+        return version("eye_orbit_ros")
+    except Exception:  # noqa: BLE001
+        return "unknown"
 
 
 # ----------------------------------------------------------------------------- analyze
@@ -486,6 +495,9 @@ def replay_main(args):
     print(f"  wall time {r['wall_time_s']:.2f} s ({r['wall_time_per_step_ms']:.1f} ms/step; model set-up {r['build_s']:.1f} s)")
     print(f"  gaze samples compared {r['samples']}: largest difference {r['max_difference_rad']:.3e} rad "
           f"at t = {r['worst_time_s']:.4f} s (rms {r['rms_difference_rad']:.3e} rad), tolerance {r['tolerance_rad']:.1e} rad")
+    if r["recorded_version"] and r["recorded_version"] != r["version"]:
+        print(f"  note: recorded with eye_orbit_ros {r['recorded_version']}, replayed with {r['version']} "
+              "(the model hash covers the mesh and parameters, not solver changes)")
     print("  PASS" if r["passed"] else "  FAIL: the replayed gaze differs from the logged gaze by more than the tolerance")
     if args.json:
         Path(args.json).write_text(json.dumps(r, indent=1))
