@@ -16,7 +16,9 @@ from eye_orbit_ros.activation_player import Schedule, SourceError, load_csv, loa
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = ROOT / "install" / "eye_orbit_ros" / "lib" / "eye_orbit_ros" / "activation_player"
-DOMAIN = 61  # unique to this module, so concurrent ROS tests do not see each other's topics
+# per run and disjoint from test_ros_node.py's domains (20-99, 120-202), so no other test's /clock
+# reaches the player; 215-232 are valid on Linux and clear of the ephemeral ports
+DOMAIN = 215 + os.getpid() % 17
 M = ["LR", "MR", "SR", "IR"]
 
 ROWS = [(0.0, 0.30, 0.24, 0.26, 0.23), (0.1, 0.40, 0.17, 0.26, 0.23),
