@@ -1,0 +1,38 @@
+"""The saccade planner's static step on the coarse model: reciprocal innervation that holds a
+requested gaze in static equilibrium (a few static FE solves)."""
+import numpy as np
+import pytest
+
+from eye_orbit_core.saccade import SaccadePlanner
+from eye_orbit_core.simulation import Simulation
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulation("coarse", "calibrated")
+
+
+def test_step_holds_the_target_with_reciprocal_innervation(sim):
+    planner = SaccadePlanner(sim, search=False)
+    rest = sim.rest_activations
+    step = planner.step_activations(-5.0, "right")      # 5 deg toward the nose of the left eye
+    assert step["MR"] > rest["MR"] and step["LR"] < rest["LR"]
+    assert step["MR"] - rest["MR"] == pytest.approx(rest["LR"] - step["LR"])
+    assert step["SR"] == rest["SR"] and step["IR"] == rest["IR"]
+    # the equilibrium it was found for, checked independently of the search's own bookkeeping
+    state = planner.static_state(step)
+    yaw, pitch = np.degrees(sim.model.gaze(state)["fick_rad"][:2])
+    assert yaw == pytest.approx(-5.0, abs=0.06)
+    assert abs(pitch) < 1.0
+
+
+def test_plan_without_search_is_a_pulse_step(sim):
+    planner = SaccadePlanner(sim, search=False)
+    prof = planner.plan(5.0, "right", t0=0.01)
+    pulse = prof.info["pulse_s"]
+    a = prof(0.01 + 0.5 * pulse)
+    assert a["MR"] == pytest.approx(1.0) and a["LR"] == 0.0   # burst and inhibition
+    late = prof(prof.end + 0.01)
+    step = planner.step_activations(-5.0, "right")
+    assert late["MR"] == pytest.approx(step["MR"], abs=1e-4) and late["LR"] == pytest.approx(step["LR"], abs=1e-4)
+    assert prof(0.0) == pytest.approx(sim.rest_activations)
