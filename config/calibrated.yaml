@@ -31,7 +31,7 @@ globe:
   radius: 12 mm
   # retraction_stiffness (N/m, along the line of sight; default 0) is available but off: with
   # 2000 N/m the recti rest near their reference length and can hold 14 deg (without it they rest
-  # 7 % short and the static reach is about 10 deg), but at primary gaze the horizontal pair can
+  # 7 % short and their static reach is 13.7 deg), but at primary gaze the horizontal pair can
   # then no longer balance at equal tension (LR 87.6 / MR 72.8 mN on the coarse mesh, outside the
   # +-5 % pretension target). docs/validation.md
 dynamics:
