@@ -8,10 +8,11 @@ real-time factor.
 
 Parameters: model, parameter_set, eye (the node's; the planner steps the same model),
 mode (pulse_step | paper_ramp), axis (horizontal | vertical), targets_deg (positions along the
-axis, +left / +down, 0 = primary; the default [-14, 0] looks 14 deg right then back),
+axis, +left / +down, 0 = primary; the default [-10, 0] looks 10 deg right then back: the
+calibrated recti cannot hold 14 deg, docs/validation.md),
 or amplitude_deg + direction for one saccade (used when targets_deg is empty), start_delay and
 interval (s of simulated time, counted from the first /clock tick the generator sees), repeat,
-topic, burst, pulse_fraction, slide_tau.
+topic, burst, pulse_fraction, slide_tau, search.
 """
 import signal
 import sys
@@ -60,7 +61,7 @@ class SaccadeGenerator(Node):
         d("eye", "left", ParameterDescriptor(description="left | right", read_only=True))
         d("mode", "pulse_step", ParameterDescriptor(description="pulse_step | paper_ramp", read_only=True))
         d("axis", "horizontal", ParameterDescriptor(description="horizontal | vertical", read_only=True))
-        d("targets_deg", [-14.0, 0.0], ParameterDescriptor(description="gaze positions along the axis, "
+        d("targets_deg", [-10.0, 0.0], ParameterDescriptor(description="gaze positions along the axis, "
                                                                         "+left/+down", read_only=True))
         d("amplitude_deg", 14.0, _range(0.5, 40.0, "one saccade when targets_deg is empty"))
         d("direction", "", ParameterDescriptor(description="left | right | up | down (default: toward the nose)"))
@@ -71,9 +72,12 @@ class SaccadeGenerator(Node):
         d("burst", 1.0, _range(0.0, 1.0, "agonist activation during the pulse (1: maximal recruitment)"))
         d("pulse_fraction", 0.6, _range(0.1, 1.5, "pulse duration / main-sequence duration"))
         d("slide_tau", 0.010, _range(0.0, 0.2, "s, pulse-to-step slide time constant"))
+        d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from rest); "
+                                                           "false: pulse_fraction x main-sequence duration",
+                                              read_only=True))
         p = {n: self.get_parameter(n).value for n in
              ("model", "parameter_set", "eye", "mode", "axis", "targets_deg", "amplitude_deg", "direction",
-              "start_delay", "interval", "repeat", "topic", "burst", "pulse_fraction", "slide_tau")}
+              "start_delay", "interval", "repeat", "topic", "burst", "pulse_fraction", "slide_tau", "search")}
         for name, allowed in (("mode", ("pulse_step", "paper_ramp")), ("axis", ("horizontal", "vertical")),
                               ("eye", ("left", "right"))):
             if p[name] not in allowed:
@@ -98,8 +102,13 @@ class SaccadeGenerator(Node):
         p, sim = self.p, self.sim
         rest = sim.rest_activations
         if p["mode"] == "paper_ramp":
-            return Sequence([(p["start_delay"], paper_ramp(rest, t0=p["start_delay"]))], rest)
-        planner = SaccadePlanner(sim, p["burst"], p["pulse_fraction"], p["slide_tau"])
+            # the paper's increment (w_a 0.1129 -> 0.5 in 20 ms) from the MR's resting value,
+            # as the saccade experiment runs it (the printed start is below the pretensioned rest)
+            a0 = rest["MR"]
+            ramp = paper_ramp(rest, start=a0, end=min(1.0, a0 + (0.5 - 0.1129)), t0=p["start_delay"])
+            self.period, self.final = 0.0, 0.0
+            return Sequence([(p["start_delay"], ramp)], rest)
+        planner = SaccadePlanner(sim, p["burst"], p["pulse_fraction"], p["slide_tau"], search=p["search"])
         if p["targets_deg"]:
             targets = list(p["targets_deg"])
         else:

@@ -29,6 +29,9 @@ def generate_launch_description():
             "log.enabled": True,
             "log.path": ParameterValue(log_path, value_type=str),
             "publish_markers": True,
+            # /clock every step: the generator publishes the profile at each tick, and 5 ms
+            # jumps of a maximal burst are too violent for the solver (docs/validation.md)
+            "output_rate_hz": 1000.0,
         }],
     )
     saccades = Node(
