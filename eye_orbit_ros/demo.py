@@ -38,6 +38,9 @@ def main(argv=None):
     ap.add_argument("--install", default=str(ROOT / "install"), help="colcon install base")
     ap.add_argument("--out", default=str(ROOT / "bags" / "demo"), help="directory for the bag and the analysis")
     ap.add_argument("--model", default="coarse")
+    ap.add_argument("--parameter-set", default="calibrated", choices=["calibrated", "seed"])
+    ap.add_argument("--mode", default="pulse_step", choices=["pulse_step", "paper_ramp"],
+                    help="saccade_generator's profiles: the planner's pulse-steps or the paper's MR ramp")
     ap.add_argument("--targets", default="-10.0,0.0", help="horizontal gaze targets, deg (+left), comma separated")
     ap.add_argument("--real-time-factor", type=float, default=1.0)
     ap.add_argument("--timeout", type=float, default=3600.0, help="give up after this many wall seconds")
@@ -52,9 +55,10 @@ def main(argv=None):
     env.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))  # no cross-talk with other runs
     env.update(PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
     t_start = time.perf_counter()
-    gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", "-p", f"model:={args.model}",
+    same = ["-p", f"model:={args.model}", "-p", f"parameter_set:={args.parameter_set}"]
+    gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", *same, "-p", f"mode:={args.mode}",
                "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
-    node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", "-p", f"model:={args.model}",
+    node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", *same,
                 "-p", "log.enabled:=true", "-p", f"log.path:={out}/",
                 "-p", f"real_time_factor:={args.real_time_factor}",
                 "-p", "output_rate_hz:=1000.0"]  # /clock every step: the generator follows it
