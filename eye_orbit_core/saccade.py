@@ -192,7 +192,7 @@ class SaccadePlanner:
         from .integrators import NewtonSettings, StaticSolver
         sim = self.sim
         m = sim.model
-        start, s = self._last_static or (sim.rest_activations, sim._rest_state)
+        start, s = self._last_static or (sim.rest_activations, sim.rest_state)
         s = s.copy()
         s.t = 0.0
 
@@ -312,23 +312,21 @@ class SaccadePlanner:
         snaps = {}
         n_max = int(np.ceil((t0 + t_max) / dt))
         for k in range(n_max):
-            snaps[k] = sim.state.copy(), dict(sim._lengths)
+            snaps[k] = sim.snapshot()
             sim.set_activations(probe(sim.t))
             sim.step()
             g = sim.model.gaze(sim.state)["fick_rad"][axis]
             if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
                 n_max = k + 1
                 break
-        snaps[n_max] = sim.state.copy(), dict(sim._lengths)
+        snaps[n_max] = sim.snapshot()
         steps_used = n_max
 
         def landing(n):
             """Gaze error (rad, along the direction) after a pulse ending at step n."""
             nonlocal steps_used
             prof = make(n * dt - t0)
-            sim.reset()
-            sim.state = snaps[n][0].copy()
-            sim._lengths = dict(snaps[n][1])
+            sim.restore(snaps[n])
             for _ in range(int(round(self.settle / dt))):
                 sim.set_activations(prof(sim.t))
                 sim.step()

@@ -170,6 +170,22 @@ class Simulation:
         return self.state.t
 
     @property
+    def rest_state(self):
+        """A copy of the resting equilibrium (static: no velocities)."""
+        return self._rest_state.copy()
+
+    def snapshot(self):
+        """What restore() needs to continue from here (the state and the muscle lengths the
+        next length rates are taken from)."""
+        return self.state.copy(), dict(self._lengths)
+
+    def restore(self, snap):
+        """Continue from a snapshot, with a fresh integrator (as after reset)."""
+        self.reset()
+        self.state = snap[0].copy()
+        self._lengths = dict(snap[1])
+
+    @property
     def activations(self):
         return dict(self.model.activation)
 

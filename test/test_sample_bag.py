@@ -59,3 +59,15 @@ def test_analysis_finds_the_saccade(bag, tmp_path):
     assert 9.0 < m["amplitude_deg"] < 10.5     # requested 10 deg (within 1 deg, docs/validation.md)
     assert m["peak_force_N"]["MR"] > m["peak_force_N"]["LR"]
     assert (tmp_path / "summary.json").is_file() and (tmp_path / "gaze_angles.png").is_file()
+
+
+def test_seed_sample_is_the_papers_ramp(tmp_path):
+    """bags/saccade_paper_ramp_seed_coarse.mcap (`make demo ARGS="--parameter-set seed --mode
+    paper_ramp"`): the paper's MR ramp increment on the seed set, a saccade toward the nose
+    that is far faster than a human one (docs/validation.md)."""
+    seed_bag = BAG.parent / "saccade_paper_ramp_seed_coarse.mcap"
+    b = read_bag(seed_bag)
+    assert not b.truncated and b.eye_orbit()["parameter_set"] == "seed"
+    (m,) = offline.analyze(seed_bag, tmp_path, log=lambda s: None)["movements"]
+    assert m["direction"] == "right"
+    assert 15.0 < m["amplitude_deg"] < 17.0 and m["duration_ms"] < 25.0
