@@ -31,8 +31,7 @@ class _Wrapped:
 class SymmetricSolver:
     def __init__(self, shift_indefinite=False):
         self._factor = None
-        self._ldl = None  # simplicial LDL' analysis, for indefinite tangents
-        self._pattern = None
+        self._analyses = {}  # (mode, shape, nnz) -> CHOLMOD factor, its symbolic analysis reused
         self._lu = None
         self._tag = None
         self.fallbacks = 0
@@ -49,6 +48,18 @@ class SymmetricSolver:
             return self._lu.solve(np.asarray(b, dtype=float))
         return self._factor(b)
 
+    def _factorize(self, A, mode):
+        """Numeric CHOLMOD factorization of A (supernodal LL' or simplicial LDL'); the symbolic
+        analysis is done once per mode and sparsity pattern."""
+        key = (mode, A.shape, A.nnz)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", cholmod.CholmodTypeConversionWarning)
+            if key not in self._analyses:
+                self._analyses[key] = cholmod.analyze(A, mode=mode, ordering_method="default")
+            factor = self._analyses[key]
+            factor.cholesky_inplace(A)
+        return factor
+
     def solve(self, A, b, tag=None):
         """Factor a symmetric A (scipy sparse), keep the factorization under `tag`, solve A x = b."""
         self._tag = tag
@@ -57,13 +68,7 @@ class SymmetricSolver:
         A = A.T if sp.issparse(A) and A.format == "csr" else sp.csc_matrix(A)
         if cholmod is not None:
             try:
-                key = (A.shape, A.nnz)
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", cholmod.CholmodTypeConversionWarning)
-                    if self._factor is None or self._pattern != key:
-                        self._factor = cholmod.analyze(A, mode="supernodal", ordering_method="default")
-                        self._pattern = key
-                    self._factor.cholesky_inplace(A)
+                self._factor = self._factorize(A, "supernodal")
                 return self._factor(b)
             except cholmod.CholmodNotPositiveDefiniteError:
                 self.fallbacks += 1
@@ -73,23 +78,16 @@ class SymmetricSolver:
                 D = sp.diags(np.abs(A.diagonal()))
                 for s in (1e-3, 1e-2, 1e-1, 1.0):
                     try:
-                        with warnings.catch_warnings():
-                            warnings.simplefilter("ignore", cholmod.CholmodTypeConversionWarning)
-                            self._factor.cholesky_inplace((A + s * D).tocsc())
+                        self._factor = self._factorize((A + s * D).tocsc(), "supernodal")
                         self.shifted += 1
                         return self._factor(b)
                     except cholmod.CholmodNotPositiveDefiniteError:
                         continue
             try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", cholmod.CholmodTypeConversionWarning)
-                    if self._ldl is None or self._ldl_pattern != key:
-                        self._ldl = cholmod.analyze(A, mode="simplicial", ordering_method="default")
-                        self._ldl_pattern = key
-                    self._ldl.cholesky_inplace(A)
-                x = self._ldl(b)
+                ldl = self._factorize(A, "simplicial")
+                x = ldl(b)
                 if np.all(np.isfinite(x)):
-                    self._lu = _Wrapped(self._ldl)
+                    self._lu = _Wrapped(ldl)
                     return x
             except cholmod.CholmodError:
                 pass
