@@ -1,4 +1,8 @@
-"""Shared helpers of the verification tests (closed forms, finite differences, small problems)."""
+"""Shared helpers of the tests (closed forms, finite differences, small problems, the
+installed ROS executables)."""
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -66,3 +70,31 @@ def single_tet(L, fibre=(1.0, 0.0, 0.0)):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20240611)
+
+
+# ---------------------------------------------------------------- installed ROS executables
+
+INSTALLED = Path(__file__).resolve().parents[1] / "install" / "eye_orbit_ros" / "lib" / "eye_orbit_ros"
+
+
+def require_installed(exe):
+    """Skip (locally) or fail (in CI) when a colcon-installed executable is missing."""
+    if exe.exists():
+        return
+    msg = f"{exe} missing (run scripts/setup.sh, which builds install/ with colcon)"
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
+        pytest.fail(msg + " -- in CI the set-up must have built it")
+    pytest.skip(msg)
+
+
+def ros_test_node(name, domain):
+    """Generator for a module fixture: an rclpy context on its own ROS domain and one node in it;
+    yields (rclpy, context, node)."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(name, context=ctx)
+    yield rclpy, ctx, node
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)

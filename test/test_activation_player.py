@@ -8,14 +8,13 @@ import os
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
+from conftest import INSTALLED, require_installed, ros_test_node
 from eye_orbit_ros.activation_player import Schedule, SourceError, load_csv, load_source
 
-ROOT = Path(__file__).resolve().parents[1]
-EXE = ROOT / "install" / "eye_orbit_ros" / "lib" / "eye_orbit_ros" / "activation_player"
+EXE = INSTALLED / "activation_player"
 # per run and disjoint from test_ros_node.py's domains (20-99, 120-202), so no other test's /clock
 # reaches the player; 215-232 are valid on Linux and clear of the ephemeral ports
 DOMAIN = 215 + os.getpid() % 17
@@ -105,24 +104,12 @@ def test_schedule_loop():
 # ---------------------------------------------------------------- the installed executable
 
 def _require_exe():
-    if EXE.exists():
-        return
-    msg = f"{EXE} missing (run scripts/setup.sh, which builds install/ with colcon)"
-    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
-        pytest.fail(msg + " -- in CI the set-up must have built it")
-    pytest.skip(msg)
+    require_installed(EXE)
 
 
 @pytest.fixture(scope="module")
 def ros():
-    rclpy = pytest.importorskip("rclpy")
-    from rclpy.context import Context
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("activation_player_test", context=ctx)
-    yield rclpy, ctx, node
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    yield from ros_test_node("activation_player_test", DOMAIN)
 
 
 def _start(*params):

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,31 +13,20 @@ import pytest
 from eye_orbit_core.saccade import SaccadePlanner
 from eye_orbit_core.simulation import Simulation
 
-ROOT = Path(__file__).resolve().parents[1]
-EXE = ROOT / "install" / "eye_orbit_ros" / "lib" / "eye_orbit_ros" / "saccade_generator"
+from conftest import INSTALLED, require_installed, ros_test_node
+
+EXE = INSTALLED / "saccade_generator"
 DOMAIN = 160 + os.getpid() % 19
 DT = 0.001
 
 
 def _require_exe():
-    if EXE.exists():
-        return
-    msg = f"{EXE} missing (run scripts/setup.sh, which builds install/ with colcon)"
-    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
-        pytest.fail(msg + " -- in CI the set-up must have built it")
-    pytest.skip(msg)
+    require_installed(EXE)
 
 
 @pytest.fixture(scope="module")
 def ros():
-    rclpy = pytest.importorskip("rclpy")
-    from rclpy.context import Context
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("saccade_generator_test", context=ctx)
-    yield rclpy, ctx, node
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    yield from ros_test_node("saccade_generator_test", DOMAIN)
 
 
 def _run(ros, params, t_end, timeout=300):
