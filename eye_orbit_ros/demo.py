@@ -41,7 +41,7 @@ def main(argv=None):
     ap.add_argument("--parameter-set", default="calibrated", choices=["calibrated", "seed"])
     ap.add_argument("--mode", default="pulse_step", choices=["pulse_step", "paper_ramp"],
                     help="saccade_generator's profiles: the planner's pulse-steps or the paper's MR ramp")
-    ap.add_argument("--targets", default="-10.0,0.0", help="horizontal gaze targets, deg (+left), comma separated")
+    ap.add_argument("--targets", default="-10.0", help="horizontal gaze targets, deg (+left), comma separated")
     ap.add_argument("--real-time-factor", type=float, default=1.0)
     ap.add_argument("--timeout", type=float, default=3600.0, help="give up after this many wall seconds")
     args = ap.parse_args(argv)
@@ -81,6 +81,10 @@ def main(argv=None):
             time.sleep(0.5)
             if node.poll() is not None:
                 raise SystemExit(f"demo: eye_dynamics exited with {node.returncode} during the run")
+            errors = [line for line in node_lines if "[ERROR]" in line]
+            if errors:  # the node paused (its clock stopped): stop, but keep and analyse the bag
+                failure = errors[0]
+                break
             if time.perf_counter() - t_start > args.timeout:
                 raise SystemExit("demo: timed out")
         wall = time.perf_counter() - t_run
@@ -115,6 +119,9 @@ def main(argv=None):
     if not summary["movements"]:
         print("no saccade was detected in the bag")
     print(f"analysis: {out / bag.stem} (plots, summary.json)")
+    if failure:
+        print(f"the node stopped with an error, the bag holds the run up to it: {failure}")
+        return 1
     return 0
 
 

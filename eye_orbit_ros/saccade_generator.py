@@ -8,8 +8,9 @@ real-time factor.
 
 Parameters: model, parameter_set, eye (the node's; the planner steps the same model),
 mode (pulse_step | paper_ramp), axis (horizontal | vertical), targets_deg (positions along the
-axis, +left / +down, 0 = primary; the default [-10, 0] looks 10 deg right then back: the
-calibrated recti cannot hold 14 deg, docs/validation.md),
+axis, +left / +down, 0 = primary; the default [-10] looks 10 deg right; a return from there,
+planned by the rule, made the node's solver fail, and the calibrated recti cannot hold 14 deg:
+docs/validation.md),
 or amplitude_deg + direction for one saccade (used when targets_deg is empty), start_delay and
 interval (s of simulated time, counted from the first /clock tick the generator sees), repeat,
 topic, burst, pulse_fraction, slide_tau, search.
@@ -61,7 +62,7 @@ class SaccadeGenerator(Node):
         d("eye", "left", ParameterDescriptor(description="left | right", read_only=True))
         d("mode", "pulse_step", ParameterDescriptor(description="pulse_step | paper_ramp", read_only=True))
         d("axis", "horizontal", ParameterDescriptor(description="horizontal | vertical", read_only=True))
-        d("targets_deg", [-10.0, 0.0], ParameterDescriptor(description="gaze positions along the axis, "
+        d("targets_deg", [-10.0], ParameterDescriptor(description="gaze positions along the axis, "
                                                                         "+left/+down", read_only=True))
         d("amplitude_deg", 14.0, _range(0.5, 40.0, "one saccade when targets_deg is empty"))
         d("direction", "", ParameterDescriptor(description="left | right | up | down (default: toward the nose)"))
