@@ -55,6 +55,7 @@ def main(argv=None):
     env.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))  # no cross-talk with other runs
     env.update(PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
     t_start = time.perf_counter()
+    failure = None  # the first ERROR line of the node, if it stops with one
     same = ["-p", f"model:={args.model}", "-p", f"parameter_set:={args.parameter_set}"]
     gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", *same, "-p", f"mode:={args.mode}",
                "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
