@@ -170,7 +170,6 @@ class SaccadePlanner:
         self.search = search
         self.landing_tolerance_deg = 0.25
         self.max_trials = 6
-        self._amplitude = 0.0
         self.settle = float(settle)
         self.progress = progress
         self.burst = float(burst)
@@ -290,13 +289,12 @@ class SaccadePlanner:
         if not self.search or abs(start_deg) > 1e-9:
             # the dynamic search starts from rest; from other positions the rule is used
             return make(guess)
-        self._amplitude = amplitude_deg
-        pulse_s, report = self._search_pulse(make, guess, target, direction, t0)
+        pulse_s, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0)
         prof = make(pulse_s)
         prof.info["search"] = report
         return prof
 
-    def _search_pulse(self, make, guess, target_deg, direction, t0):
+    def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0):
         """Pulse duration that lands the eye on the target: one probe run holds the pulse and
         keeps the state at every step; each candidate duration restarts from its snapshot and
         runs the slide-step for `settle` s; the landing error (gaze at the end minus target) is
@@ -350,7 +348,7 @@ class SaccadePlanner:
         else:
             # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
             # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
-            lo, e_lo = n0, -abs(np.radians(self._amplitude))
+            lo, e_lo = n0, -np.radians(amplitude_deg)
             n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
             while hi - lo > 1 and len(trials) < self.max_trials:
                 e = trial(n)

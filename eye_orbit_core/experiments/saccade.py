@@ -56,7 +56,7 @@ def simulate(sim, profile, t_end, progress=None):
 
 def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=False):
     """The experiment's activation profile for the simulation's parameter set."""
-    if sim.parameter_set == "seed" or sim.cfg.get("parameter_set") == "seed":
+    if sim.cfg["parameter_set"] == "seed":
         if literal:
             return paper_ramp(sim.rest_activations, t0=LEAD)
         a0 = sim.rest_activations["MR"]
