@@ -10,6 +10,7 @@ import numba as nb
 import numpy as np
 
 from . import assembly_kernels as ak
+from . import material_kernels as mk
 
 
 def shape_gradients(mesh):
@@ -47,7 +48,7 @@ class Assembler:
         self.dN, self.V0 = shape_gradients(type(mesh)(mesh.nodes, self.tets))
         m = len(self.elements)
         self.code = np.zeros(m, np.int64)
-        self.params = np.zeros((m, 8))
+        self.params = np.zeros((m, mk.N_PARAMS))
         self.rho = np.zeros(m)
         self.eta = np.zeros(m)
         self.nodal_vol = np.zeros(m, np.bool_)

@@ -12,7 +12,7 @@ Per-element work uses per-chunk scratch buffers, never per-element allocation.
 import numba as nb
 import numpy as np
 
-from .material_kernels import add_kelvin_voigt, add_pressure, element_part_into, volumetric
+from .material_kernels import MUSCLE, add_force_velocity, add_kelvin_voigt, add_pressure, element_part_into, volumetric
 from .tensor import cofactor_into, det3
 
 @nb.njit(cache=True, error_model="numpy")
@@ -49,6 +49,10 @@ def _element(e, u, v, acc, tets, dN, V0, code, params, fibre, act, nodal_vol, pb
     if eta[e] > 0.0:
         _gradient_into(v, tets, e, G, Fd)
         add_kelvin_voigt(eta[e], F, Fd, cV, want_K, P, A, S3, S9)
+    p = params[e]
+    if code[e] == MUSCLE and p[5] > 0.0 and p[8] > 0.0 and act[e] != 0.0:
+        _gradient_into(v, tets, e, G, Fd)
+        add_force_velocity(act[e] * p[5], p[6], p[7], p[8], F, Fd, fibre[e], cV, want_K, P, A, S3[5])
     V = V0[e]
     mm = rho[e] * V / 20.0  # consistent mass: mm (1 + delta_ab) I
     for a in range(4):

@@ -22,7 +22,7 @@ def Q(dimension, lo, hi, lo_open=False):
     return ("quantity", dimension, lo, hi, lo_open)
 
 
-MAPPINGS = ("identity", "max_active_stress")
+MAPPINGS = ("identity", "max_active_stress", "hill")
 
 _TISSUE = {
     "E": Q("pressure", 0.0, 1e9, True),
@@ -44,6 +44,9 @@ SCHEMA = {
         "viscosity": Q("viscosity", 0.0, 1e4),
         "activation_mapping": ("choice", MAPPINGS),
         "max_active_stress": Q("pressure", 0.0, 1e8, True),
+        "force_length_width": Q("dimensionless", 0.0, 10.0, True),
+        "optimal_stretch": Q("dimensionless", 0.3, 3.0),
+        "max_shortening_rate": Q("rate", 0.0, 1e3),
         "pretension": ("per_muscle", Q("force", 0.0, 2.0)),
     },
     "fat": {"intraconal": _TISSUE, "extraconal": _TISSUE},
@@ -60,7 +63,10 @@ SCHEMA = {
     },
 }
 
-OPTIONAL = {("muscle", "max_active_stress"), ("description",), ("globe", "retraction_stiffness")}
+OPTIONAL = {("muscle", "max_active_stress"), ("muscle", "force_length_width"), ("muscle", "optimal_stretch"),
+            ("muscle", "max_shortening_rate"),
+            ("description",), ("globe", "retraction_stiffness")}
+HILL_KEYS = ("max_active_stress", "force_length_width", "optimal_stretch")  # max_shortening_rate optional
 
 
 def _check(node, schema, path, where):
@@ -117,6 +123,14 @@ def validate(data, where="<config>"):
     if m["activation_mapping"] == "max_active_stress" and "max_active_stress" not in m:
         raise ConfigError(f"{where}: muscle.max_active_stress is required with activation_mapping "
                           "max_active_stress")
+    if m["activation_mapping"] == "hill":
+        missing = [k for k in HILL_KEYS if k not in m]
+        if missing:
+            raise ConfigError(f"{where}: activation_mapping hill needs muscle.{', muscle.'.join(missing)}")
+    else:
+        extra = [k for k in HILL_KEYS[1:] + ("max_shortening_rate",) if k in m]
+        if extra:
+            raise ConfigError(f"{where}: muscle.{', muscle.'.join(extra)} only apply with activation_mapping hill")
     return cfg
 
 

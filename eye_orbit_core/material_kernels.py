@@ -15,7 +15,8 @@ import numpy as np
 
 from .tensor import _njit, add_cross_hessian, add_outer, cofactor_into, cross_into, ddot, det3, matmul_into
 
-MUSCLE = 0  # params: mu, alpha, beta, w0, kappa
+MUSCLE = 0  # params: mu, alpha, beta, w0, kappa, sigma_max, gamma, lambda_opt, v_max (sigma_max > 0: Hill active term)
+N_PARAMS = 10
 NEO_HOOKE = 1  # params: mu, bulk
 
 
@@ -27,13 +28,15 @@ def element_part_into(code, p, F, H, m, wa, want_tangent, P, A, S3, S9):
     if want_tangent:
         A[:, :] = 0.0
     if code == MUSCLE:
-        mu, alpha, beta, w0 = p[0], p[1], p[2], p[3]
+        mu, alpha, beta, w0, sigma_max = p[0], p[1], p[2], p[3], p[5]
+        hill = sigma_max > 0.0  # then wa is the activation of the Hill term, not Ehret's w_a
+        wa_ehret = 0.0 if hill else wa
         L, Q, FQ, HL, dK = S3[0], S3[1], S3[2], S3[3], S3[4]
         for i in range(3):
             for j in range(3):
                 mm = m[i] * m[j]
                 L[i, j] = (1.0 - w0) * mm + (w0 / 3.0 if i == j else 0.0)
-                Q[i, j] = L[i, j] + wa * mm
+                Q[i, j] = L[i, j] + wa_ehret * mm
         matmul_into(F, Q, FQ)
         I = ddot(F, FQ)
         matmul_into(H, L, HL)
@@ -75,6 +78,8 @@ def element_part_into(code, p, F, H, m, wa, want_tangent, P, A, S3, S9):
                     A[a, b] += 2.0 * g1 * s
                     if b != a:
                         A[b, a] += 2.0 * g1 * s
+        if hill and wa != 0.0:
+            W += hill_active_into(wa * sigma_max, p[6], p[7], F, m, want_tangent, P, A, S3[5])
         return W
     else:  # NEO_HOOKE, isochoric part mu/2 (J^-2/3 I1 - 3)
         mu = p[0]
@@ -101,6 +106,110 @@ def element_part_into(code, p, F, H, m, wa, want_tangent, P, A, S3, S9):
                 A[a, a] += 2.0 * w1
             add_cross_hessian(A, wJ, F)
         return W
+
+
+@_njit
+def force_length(lam, gamma, lam_opt):
+    """Hill active force-length relation (Thelen 2003): exp(-(lam/lam_opt - 1)^2 / gamma)."""
+    x = lam / lam_opt - 1.0
+    return math.exp(-x * x / gamma)
+
+
+@_njit
+def hill_active_into(s, gamma, lam_opt, F, m, want_tangent, P, A, G):
+    """Hill-type active fibre term of nominal fibre stress s f_L(lambda), lambda = |F m|, added
+    to P and A; returns its energy s * int_1^lambda f_L (so P and A derive from it, FEniCS-style).
+
+    P = s f_L(lam) (F m (x) m) / lam;
+    A = s (f_L' lam - f_L) / lam^3 G (x) G + s f_L / lam (I (x) m m), with G = F m (x) m.
+    """
+    fm0 = F[0, 0] * m[0] + F[0, 1] * m[1] + F[0, 2] * m[2]
+    fm1 = F[1, 0] * m[0] + F[1, 1] * m[1] + F[1, 2] * m[2]
+    fm2 = F[2, 0] * m[0] + F[2, 1] * m[1] + F[2, 2] * m[2]
+    lam = math.sqrt(fm0 * fm0 + fm1 * fm1 + fm2 * fm2)
+    fl = force_length(lam, gamma, lam_opt)
+    r = math.sqrt(gamma)
+    W = s * 0.5 * lam_opt * math.sqrt(math.pi) * r * (math.erf((lam / lam_opt - 1.0) / r)
+                                                     - math.erf((1.0 / lam_opt - 1.0) / r))
+    fm = (fm0, fm1, fm2)
+    for i in range(3):
+        for J in range(3):
+            G[i, J] = fm[i] * m[J]
+            P[i, J] += s * fl / lam * G[i, J]
+    if want_tangent:
+        dfl = -2.0 * (lam / lam_opt - 1.0) / (gamma * lam_opt) * fl
+        add_outer(A, s * (dfl * lam - fl) / lam ** 3, G, G)
+        c = s * fl / lam
+        for i in range(3):
+            for J in range(3):
+                for L_ in range(3):
+                    A[3 * i + J, 3 * i + L_] += c * m[J] * m[L_]
+    return W
+
+
+HILL_K = 0.25        # Hill's a/F0, the curvature of the force-velocity hyperbola (Hill 1938)
+ECCENTRIC_MAX = 1.8  # force while lengthening fast, over the isometric force (Katz 1939)
+
+
+@_njit
+def force_velocity_factor(rate, v_max):
+    """Hill's force-velocity factor f_V and its slope at fibre stretch rate `rate` (1/s):
+    shortening (rate < 0): the hyperbola (1 + x) / (1 - x / k), x = rate / v_max, 0 past v_max;
+    lengthening: 1 + (f_ecc - 1) rate / (rate + c), c set so the slope is continuous at 0."""
+    if rate <= 0.0:
+        x = rate / v_max
+        if x <= -1.0:
+            return 0.0, 0.0
+        d = 1.0 - x / HILL_K
+        return (1.0 + x) / d, (1.0 + 1.0 / HILL_K) / (v_max * d * d)
+    c = (ECCENTRIC_MAX - 1.0) * HILL_K * v_max / (1.0 + HILL_K)
+    return 1.0 + (ECCENTRIC_MAX - 1.0) * rate / (rate + c), (ECCENTRIC_MAX - 1.0) * c / ((rate + c) * (rate + c))
+
+
+@_njit
+def add_force_velocity(s, gamma, lam_opt, v_max, F, Fdot, m, cv, want_tangent, P, A, G):
+    """The Hill active term's force-velocity factor: the active fibre stress s f_L(lambda) is
+    multiplied by f_V(rate) (force_velocity_factor), rate = d lambda/dt; this adds the
+    difference, P += s f_L (f_V - 1) (F m (x) m) / lambda (zero at rest, dissipative: f_V' >= 0).
+
+    Tangent (symmetric part, for the symmetric solver): cv s f_L f_V' (G/lambda) (x) (G/lambda)
+    plus the term at fixed rate, as in hill_active_into; the small dependence of the rate on F
+    at fixed Fdot is left out (modified Newton).
+    """
+    fm0 = F[0, 0] * m[0] + F[0, 1] * m[1] + F[0, 2] * m[2]
+    fm1 = F[1, 0] * m[0] + F[1, 1] * m[1] + F[1, 2] * m[2]
+    fm2 = F[2, 0] * m[0] + F[2, 1] * m[1] + F[2, 2] * m[2]
+    lam = math.sqrt(fm0 * fm0 + fm1 * fm1 + fm2 * fm2)
+    rate = (fm0 * (Fdot[0, 0] * m[0] + Fdot[0, 1] * m[1] + Fdot[0, 2] * m[2])
+            + fm1 * (Fdot[1, 0] * m[0] + Fdot[1, 1] * m[1] + Fdot[1, 2] * m[2])
+            + fm2 * (Fdot[2, 0] * m[0] + Fdot[2, 1] * m[1] + Fdot[2, 2] * m[2])) / lam
+    fv, dfv = force_velocity_factor(rate, v_max)
+    g = fv - 1.0
+    fl = force_length(lam, gamma, lam_opt)
+    fm = (fm0, fm1, fm2)
+    c = s * fl * g / lam
+    for i in range(3):
+        for J in range(3):
+            G[i, J] = fm[i] * m[J]
+            P[i, J] += c * G[i, J]
+    if want_tangent:
+        add_outer(A, cv * s * fl * dfv / (lam * lam), G, G)
+        dfl = -2.0 * (lam / lam_opt - 1.0) / (gamma * lam_opt) * fl
+        add_outer(A, s * g * (dfl * lam - fl) / lam ** 3, G, G)
+        for i in range(3):
+            for J in range(3):
+                for L_ in range(3):
+                    A[3 * i + J, 3 * i + L_] += c * m[J] * m[L_]
+
+
+@_njit
+def force_velocity(s, gamma, lam_opt, v_max, F, Fdot, m, cv, want_tangent):
+    """(P, A) of add_force_velocity alone, for users and tests."""
+    P = np.zeros((3, 3))
+    A = np.zeros((9, 9))
+    G = np.empty((3, 3))
+    add_force_velocity(s, gamma, lam_opt, v_max, F, Fdot, m, cv, want_tangent, P, A, G)
+    return P, A
 
 
 @_njit

@@ -34,7 +34,7 @@ class Material:
 
     @property
     def param_vector(self):
-        p = np.zeros(8)
+        p = np.zeros(mk.N_PARAMS)
         p[: len(self.params)] = self.params
         return p
 
@@ -64,18 +64,36 @@ class Material:
 
 
 def muscle(mu, alpha, beta, w0, kappa=1000.0, density=1060.0, volumetric="element", viscosity=0.0,
-           name="muscle"):
+           name="muscle", hill=None):
     """Active-passive muscle law of physics.md section 2 (Ehret/Weickenmeier form).
 
     kappa is the exponent of the coupled penalty mu/(4 kappa)(det C^-kappa - 1):
     small-strain bulk modulus mu (2 kappa + 1) / 2.
+
+    hill: None (activation is Ehret's w_a, inside the exponential), or
+    (sigma_max, gamma, lambda_opt[, v_max]): the Ehret law stays as the passive part and the
+    activation a drives an added Hill-type fibre stress a sigma_max f_L(lambda) f_V(rate),
+    f_L = exp(-(lambda/lambda_opt - 1)^2 / gamma) (Thelen 2003) derived from its energy, and
+    f_V the force-velocity factor (material_kernels.add_force_velocity) of Hill's hyperbola
+    with maximal shortening rate v_max (1/s; None or 0: no force-velocity factor); f_V acts
+    in dynamics only (it is 1 at rest).
     """
     for key, val in (("mu", mu), ("alpha", alpha), ("beta", beta), ("kappa", kappa)):
         if not val > 0:
             raise ValueError(f"muscle {key} must be > 0, got {val}")
     if not 0.0 <= w0 <= 1.0:
         raise ValueError(f"muscle w0 must be in [0, 1], got {w0}")
-    return Material(mk.MUSCLE, (mu, alpha, beta, w0, kappa), density, volumetric, viscosity, name)
+    params = (mu, alpha, beta, w0, kappa)
+    if hill is not None:
+        sigma_max, gamma, lam_opt = (float(x) for x in hill[:3])
+        v_max = float(hill[3] or 0.0) if len(hill) > 3 else 0.0
+        for key, val in (("sigma_max", sigma_max), ("gamma", gamma), ("lambda_opt", lam_opt)):
+            if not val > 0:
+                raise ValueError(f"muscle Hill {key} must be > 0, got {val}")
+        if v_max < 0:
+            raise ValueError(f"muscle Hill v_max must be >= 0 1/s, got {v_max}")
+        params = params + (sigma_max, gamma, lam_opt, v_max)
+    return Material(mk.MUSCLE, params, density, volumetric, viscosity, name)
 
 
 def muscle_from_set(set_name, **kwargs):
@@ -85,9 +103,19 @@ def muscle_from_set(set_name, **kwargs):
         m = config.load(set_name)["muscle"]
     except config.ConfigError as e:
         raise KeyError(f"muscle parameter set {set_name!r}: {e}") from None
-    args = dict(mu=m["mu"], alpha=m["alpha"], beta=m["beta"], w0=m["w0"], kappa=m["kappa"], density=m["density"])
+    args = dict(mu=m["mu"], alpha=m["alpha"], beta=m["beta"], w0=m["w0"], kappa=m["kappa"], density=m["density"],
+                hill=hill_params(m))
     args.update(kwargs)
     return muscle(**args)
+
+
+def hill_params(muscle_cfg):
+    """(sigma_max, gamma, lambda_opt, v_max) of a config's muscle section when its activation mapping
+    is "hill", else None."""
+    if muscle_cfg["activation_mapping"] != "hill":
+        return None
+    return (muscle_cfg["max_active_stress"], muscle_cfg["force_length_width"], muscle_cfg["optimal_stretch"],
+            muscle_cfg.get("max_shortening_rate", 0.0))
 
 
 def neo_hooke(shear_modulus, bulk_modulus, density=1000.0, volumetric="nodal", viscosity=0.0, name="neo-Hooke"):

@@ -11,7 +11,7 @@ from scipy.special import lambertw
 from . import config as config_mod
 from .assembly import Assembler
 from .gaze import gaze
-from .materials import muscle as muscle_material, neo_hooke_from_E_nu
+from .materials import hill_params, muscle as muscle_material, neo_hooke_from_E_nu
 from .problem import Problem
 from .rigid import RigidBody
 
@@ -26,13 +26,14 @@ def muscles_in(mesh):
 def activation_to_wa(a, muscle_cfg):
     """Map a physiological activation a in [0, 1] to the law's w_a.
 
-    identity: w_a = a (the seed set). max_active_stress: w_a is the exact inverse of the
+    identity: w_a = a (the seed set); hill: the kernel value is a itself, driving the Hill
+    active term (materials.muscle), and w_a = 0. max_active_stress: w_a is the exact inverse of the
     law at the resting fibre length, P(1, w_a) - P(1, 0) = a * sigma_max, where
     P(1, w) = mu/2 [(1 - w0 + w) exp(alpha w) - (1 - w0)], so with c = 1 - w0 and
     y = c + 2 a sigma_max / mu: w_a = W(alpha y exp(alpha c)) / alpha - c (Lambert W).
     """
     a = float(a)
-    if muscle_cfg["activation_mapping"] == "identity":
+    if muscle_cfg["activation_mapping"] in ("identity", "hill"):
         return a
     mu, alpha, w0 = muscle_cfg["mu"], muscle_cfg["alpha"], muscle_cfg["w0"]
     c = 1.0 - w0
@@ -64,7 +65,7 @@ class EyeModel:
         for m in self.muscles:
             mats[m] = muscle_material(mc["mu"], mc["alpha"], mc["beta"], mc["w0"], kappa=mc["kappa"],
                                       density=mc["density"], viscosity=mc["viscosity"],
-                                      volumetric=self.MUSCLE_VOLUMETRIC, name=m)
+                                      volumetric=self.MUSCLE_VOLUMETRIC, name=m, hill=hill_params(mc))
             self.muscle_materials[m] = mats[m]
         for region in mesh.region_names:
             if region in mats:
@@ -147,14 +148,15 @@ class EyeModel:
 
     # ------------------------------------------------------------------ outputs
     def muscle_forces(self, state):
-        """Force vector (N) each muscle pulls its globe-wrapping part with: its tension."""
-        u, _, _ = self.problem.node_fields(state, dynamic=False)
+        """Force vector (N) each muscle pulls its globe-wrapping part with: its tension (elastic,
+        active and rate-dependent stresses: force-velocity and viscosity; no inertia)."""
+        u, v, _ = self.problem.node_fields(state, dynamic=True)
         out = {}
         z = np.zeros_like(u)
         for m in self.muscles:
             asm = self._muscle_asm[m]
             asm.activation[:] = self.w_a(m)
-            f, _, _ = asm.assemble(u, z, z, want_K=False)
+            f, _, _ = asm.assemble(u, v, z, want_K=False)
             out[m] = -f[self._distal[m]].sum(axis=0)
         return out
 

@@ -18,6 +18,8 @@ MATERIALS = [
     ("muscle-kappa50", muscle(17.92e3, 15.0, 1.0, 0.7866, kappa=50.0), True, None),
     # the penalty J^(-2 kappa) is violently nonlinear at kappa = 1000: keep J within 1e-3 of 1
     ("muscle-kappa1000", muscle(17.92e3, 15.0, 1.0, 0.7866, kappa=1000.0), True, 1e-3),
+    # the calibrated set's law: Ehret passive part plus the Hill active term (activation up to 0.5 of 100 kPa)
+    ("muscle-hill", muscle(3.256e3, 15.0, 1.0, 0.7866, kappa=50.0, hill=(1.0e5, 0.45, 1.05)), True, None),
     ("neo-hooke-element", neo_hooke(1.0e3, 5.0e4, volumetric="element"), False, None),
     ("neo-hooke-nodal", neo_hooke(1.0e3, 5.0e4, volumetric="nodal"), False, None),
 ]
@@ -67,6 +69,22 @@ def test_zero_energy_and_stress_at_identity(rng, name, mat, uses_fibre, max_dJ):
             S = rng.standard_normal((3, 3))
             S = S + S.T
             assert S.ravel() @ A @ S.ravel() > 0, f"{name}: reference tangent not positive"
+
+
+def test_hill_active_term_is_the_force_length_curve_in_uniaxial_tension():
+    sigma, gamma, lam_opt = 1.0e5, 0.45, 1.05
+    hill = muscle(3.256e3, 15.0, 1.0, 0.7866, kappa=50.0, hill=(sigma, gamma, lam_opt))
+    passive = muscle(3.256e3, 15.0, 1.0, 0.7866, kappa=50.0)
+    for lam in (0.8, 0.93, 1.0, 1.05, 1.2):
+        for a in (0.0, 0.1, 0.7):
+            active = hill.uniaxial_nominal_stress(lam, a) - passive.uniaxial_nominal_stress(lam, 0.0)
+            f_L = np.exp(-(lam / lam_opt - 1.0) ** 2 / gamma)
+            assert active == pytest.approx(a * sigma * f_L, rel=1e-12, abs=1e-9)
+    # the force falls off slowly with shortening (the reason for the term, docs/model.md):
+    # 10 % shorter than optimal still gives 98 % of the force
+    assert np.exp(-0.1 ** 2 / gamma) > 0.97
+    with pytest.raises(ValueError, match="Hill gamma must be > 0"):
+        muscle(3.256e3, 15.0, 1.0, 0.7866, hill=(sigma, 0.0, 1.0))
 
 
 def test_activation_stresses_the_reference_state():
@@ -168,3 +186,44 @@ def test_material_validation_messages():
         neo_hooke(1.0, 10.0, density=0.0)
     with pytest.raises(KeyError, match="parameter set"):
         muscle_from_set("nonexistent")
+
+
+def test_force_velocity_factor_follows_hills_hyperbola_and_its_tangent(rng):
+    from eye_orbit_core import material_kernels as mk
+    s, gamma, lam_opt, v_max = 5.0e4, 0.15, 1.05, 10.0
+    m = np.array([1.0, 0.0, 0.0])
+    # uniaxial: F = diag(l, l^-1/2, l^-1/2) stretching at rate r along the fibre
+    lam = 0.95
+    f_L = np.exp(-(lam / lam_opt - 1.0) ** 2 / gamma)
+    for v in (0.0, -0.1, -0.25, -0.5, -0.9, -1.5, 0.05, 0.5, 5.0):  # in units of v_max
+        r = v * v_max
+        F = np.diag([lam, lam ** -0.5, lam ** -0.5])
+        Fd = np.diag([r, -0.5 * r * lam ** -1.5, -0.5 * r * lam ** -1.5])
+        P, _ = mk.force_velocity(s, gamma, lam_opt, v_max, F, Fd, m, 0.0, False)
+        f_V = 1.0 + P[0, 0] / (s * f_L)
+        if v <= 0:
+            hill = max(0.0, (1 + v) / (1 - v / mk.HILL_K))
+            assert f_V == pytest.approx(hill, rel=1e-12, abs=1e-12), (v, f_V, hill)
+        else:
+            assert 1.0 < f_V < mk.ECCENTRIC_MAX
+    # continuous slope at zero rate
+    e = 1e-7
+    slopes = [(mk.force_velocity_factor(x + e, v_max)[0] - mk.force_velocity_factor(x - e, v_max)[0]) / (2 * e)
+              for x in (-1e-3, 1e-3)]
+    assert slopes[0] == pytest.approx(slopes[1], rel=1e-3)
+    # zero rate: no stress
+    F = np.eye(3) + 0.1 * rng.uniform(-1, 1, (3, 3))
+    P0, _ = mk.force_velocity(s, gamma, lam_opt, v_max, F, np.zeros((3, 3)), m, 0.0, False)
+    assert np.abs(P0).max() == 0.0
+    # tangent: the rate part equals cv x dP/dFdot (finite differences; symmetric by itself)
+    for _ in range(4):
+        F = np.eye(3) + 0.1 * rng.uniform(-1, 1, (3, 3))
+        Fd = rng.uniform(-2, 2, (3, 3))
+        mm = random_unit(rng)
+        cv = 1.7e3
+        _, A1 = mk.force_velocity(s, gamma, lam_opt, v_max, F, Fd, mm, cv, True)
+        _, A0 = mk.force_velocity(s, gamma, lam_opt, v_max, F, Fd, mm, 0.0, True)
+        D = central_gradient(lambda X: mk.force_velocity(s, gamma, lam_opt, v_max, F, X, mm, 0.0, False)[0].ravel(),
+                             Fd, 1e-6)
+        assert rel_err((A1 - A0) / cv, D) < 1e-6
+        assert rel_err(D, D.T) < 1e-8
