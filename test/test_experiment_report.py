@@ -1,0 +1,316 @@
+"""`eye-orbit experiment all` and its report: the target table from hand-made result dicts (no
+simulation), report.md, the orchestration with the experiments replaced by stubs, and the
+determinism of an experiment's JSON (forced duction run twice on the coarse mesh, ~1.5 min)."""
+import copy
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from eye_orbit_core import cli
+from eye_orbit_core.experiments import report
+from eye_orbit_core.integrators import ConvergenceError
+from eye_orbit_core.saccade import main_sequence_duration
+
+VALIDATION = Path(__file__).resolve().parents[1] / "docs" / "validation"
+
+
+def _rest(tensions=(0.081, 0.079, 0.0805, 0.0798), gaze=(0.01, -0.02, -0.5)):
+    names = ("LR", "MR", "SR", "IR")
+    return {"muscle_tension_N": dict(zip(names, tensions)), "pretension_target_N": {m: 0.08 for m in names},
+            "gaze_deg": list(gaze), "line_of_sight_error_deg": float((gaze[0] ** 2 + gaze[1] ** 2) ** 0.5),
+            "wall_time_s": 123456.789}
+
+
+def _forced_duction(nasal=0.12, temporal=0.11):
+    return {"stiffness_nasal_Nmm_per_deg": nasal, "stiffness_temporal_Nmm_per_deg": temporal,
+            "nasal": {"rotation_deg": -18.0, "torque_Nmm": -2.28, "wall_time_s": 1.0},
+            "temporal": {"rotation_deg": 18.0, "torque_Nmm": 2.28, "wall_time_s": 1.0}}
+
+
+def _saccade(amplitude=14.2, duration=None, velocity=420.0, mr=0.44, kind="pulse_step", requested=14.0):
+    duration = main_sequence_duration(amplitude) * 1e3 if duration is None else duration
+    info = {"kind": kind, "agonist": "MR", "antagonist": "LR"} if kind == "pulse_step" else \
+        {"kind": kind, "muscle": "MR"}
+    return {"parameter_set": "calibrated" if kind == "pulse_step" else "seed", "model": "coarse",
+            "requested_amplitude_deg": requested if kind == "pulse_step" else None, "direction": "right",
+            "profile": {"segments": {}, "info": info}, "amplitude_deg": amplitude, "duration_ms": duration,
+            "peak_velocity_deg_s": velocity, "peak_force_N": {"LR": 0.05, "MR": mr, "SR": 0.1, "IR": 0.1},
+            "final_gaze_deg": [-14.0, -0.5, 0.1], "overshoot_deg": 0.1,
+            "planning_wall_time_s": 98765.4, "simulation_wall_time_s": 98765.4}
+
+
+def _fat_deformation(near=0.45, far=0.10):
+    bands = {"1-5": {"fraction_3d_mean": near, "fraction_2d_mean": near + 0.001},
+             "15-22": {"fraction_3d_mean": far, "fraction_2d_mean": far - 0.001}}
+    return {"bands": bands, "gaze_positions": [{"target_deg": t, "bands": bands} for t in (-10.0, 10.0)],
+            "points": [], "wall_time_s": 1.0}
+
+
+def _fat_modulus_sweep(gaze=(1.2e-4, 0.9e-4), fat200=(3e-4, 5e-4), fat400=(2.4e-4, 4e-4)):
+    def case(E, g, fat):
+        return {"intraconal_E_Pa": E, "amplitude_deg": 14.0, "peak_velocity_deg_s": 400.0,
+                "gaze_difference_max_rad": g, "fat_rotation_rad": {"1-5": -0.1, "15-22": -0.01},
+                "fat_rotation_difference_rad": {"1-5": fat[0], "15-22": -fat[1]}}
+    return {"baseline_E_Pa": 300.0, "cases": [case(200.0, gaze[0], fat200), case(300.0, 0.0, (0.0, 0.0)),
+                                              case(400.0, gaze[1], fat400)], "wall_time_s": 1.0}
+
+
+def _pretension_sweep(v=(-0.50, -0.60), h=(-14.0, -13.95)):
+    return {"cases": [{"vertical_pretension_N": T, "horizontal_displacement_deg": hh, "vertical_displacement_deg": vv,
+                       "amplitude_deg": 14.0, "peak_velocity_deg_s": 400.0}
+                      for T, hh, vv in zip((0.08, 0.1), h, v)], "wall_time_s": 1.0}
+
+
+def good_results():
+    return {"rest": _rest(), "forced-duction": _forced_duction(), "saccade": _saccade(),
+            "fat-deformation": _fat_deformation(), "fat-modulus-sweep": _fat_modulus_sweep(),
+            "pretension-sweep": _pretension_sweep()}
+
+
+def by_target(rows, experiment, pattern):
+    hits = [r for r in rows if r["experiment"] == experiment and re.search(pattern, r["target"])]
+    assert len(hits) == 1, (experiment, pattern, [r["target"] for r in rows if r["experiment"] == experiment])
+    return hits[0]
+
+
+def test_every_target_met():
+    rows = report.targets(good_results())
+    assert [r["experiment"] for r in rows] == sorted((r["experiment"] for r in rows), key=report.EXPERIMENTS.index)
+    judged = [r for r in rows if r["met"] is not None]
+    assert judged and all(r["met"] and r["applies"] for r in judged), [r for r in judged if not r["met"]]
+    assert len([r for r in rows if r["experiment"] == "rest"]) == 5          # four recti + gaze
+    assert len([r for r in rows if r["experiment"] == "fat-modulus-sweep"]) == 4  # two cases x two targets
+    smooth = by_target(rows, "saccade", "smooth")
+    assert smooth["met"] is None and "not evaluated" in smooth["note"]
+
+
+@pytest.mark.parametrize("name, result, pattern", [
+    ("rest", _rest(tensions=(0.0850, 0.079, 0.0805, 0.0798)), "^LR tension"),   # +6.25 %
+    ("rest", _rest(gaze=(0.08, 0.08, 0.0)), "gaze within"),                      # 0.113 deg
+    ("forced-duction", _forced_duction(nasal=0.089), "nasal"),
+    ("forced-duction", _forced_duction(temporal=0.16), "temporal"),              # the paper's value
+    ("saccade", _saccade(amplitude=12.9), "amplitude"),
+    ("saccade", _saccade(mr=0.50), r"peak agonist \(MR\) force"),
+    ("saccade", _saccade(duration=67.0), "duration"),
+    ("saccade", _saccade(velocity=1612.0), "peak velocity"),
+    ("fat-deformation", _fat_deformation(near=0.55), "^rotation fraction 1-5"),
+    ("fat-deformation", _fat_deformation(far=0.027), "^rotation fraction 15-22"),
+    ("fat-modulus-sweep", _fat_modulus_sweep(gaze=(2e-5, 0.9e-4)), "E 200 Pa: gaze changes"),   # too small
+    ("fat-modulus-sweep", _fat_modulus_sweep(gaze=(1.2e-4, 4e-4), fat400=(5e-4, 6e-4)), "E 400 Pa: gaze"),
+    ("fat-modulus-sweep", _fat_modulus_sweep(fat400=(3e-4, 1e-5)), "E 400 Pa: fat rotations"),
+    ("pretension-sweep", _pretension_sweep(v=(-0.50, -0.45)), "vertical displacement grows"),
+    ("pretension-sweep", _pretension_sweep(h=(-9.32, -9.05)), "horizontal displacement unchanged"),
+])
+def test_a_target_not_met(name, result, pattern):
+    results = good_results()
+    results[name] = result
+    rows = report.targets(results)
+    row = by_target(rows, name, pattern)
+    assert row["met"] is False
+    others = [r for r in rows if r is not row and r["met"] is not None]
+    assert all(r["met"] for r in others)
+
+
+def test_tolerance_edges():
+    rows = report.targets({"rest": _rest(tensions=(0.0839, 0.0761, 0.08, 0.08), gaze=(0.0999, 0.0, 0.0))})
+    assert all(r["met"] for r in rows)                      # inside +-5 % and 0.1 deg
+    rows = report.targets({"pretension-sweep": _pretension_sweep(h=(-14.0, -13.91))})
+    assert by_target(rows, "pretension-sweep", "horizontal")["met"] is True
+    rows = report.targets({"pretension-sweep": _pretension_sweep(h=(-14.0, -13.89))})
+    assert by_target(rows, "pretension-sweep", "horizontal")["met"] is False
+
+
+def test_main_sequence_references():
+    assert report.peak_velocity_band(5.0) == (250.0, 350.0)
+    assert report.peak_velocity_band(14.5) == (350.0, 500.0)
+    assert report.peak_velocity_band(30.0) == (450.0, 650.0)
+    lo, hi = report.peak_velocity_band(10.0)                 # docs/validation.md: about 300-450 at 10 deg
+    assert 295 < lo < 310 and 420 < hi < 450
+    assert report.peak_velocity_band(2.0) == (250.0, 350.0) and report.peak_velocity_band(40.0) == (450.0, 650.0)
+    row = by_target(report.targets({"saccade": _saccade(amplitude=14.0, duration=52.0 * 1.19)}), "saccade", "duration")
+    assert row["met"] and "52 ms" in row["target"] and "Carpenter" in row["target"]
+    row = by_target(report.targets({"saccade": _saccade(amplitude=14.0, duration=52.0 * 1.21)}), "saccade", "duration")
+    assert row["met"] is False
+    row = by_target(report.targets({"saccade": _saccade()}), "saccade", "velocity")
+    assert "Bahill" in row["target"]
+
+
+def test_seed_ramp_targets_reported_with_a_note():
+    """The seed set's saccade is the paper's ramp: the main sequence does not apply, but is
+    still evaluated and shown; amplitude and force are the paper's own claims and apply."""
+    rows = report.targets({"saccade": _saccade(amplitude=15.89, duration=17.0, velocity=1612.0, mr=0.746,
+                                               kind="paper_ramp")})
+    for pattern in ("duration", "peak velocity"):
+        r = by_target(rows, "saccade", pattern)
+        assert r["applies"] is False and r["met"] is False and "does not apply" in r["note"]
+    for pattern in ("amplitude 14 ", "agonist"):
+        r = by_target(rows, "saccade", pattern)
+        assert r["applies"] is True and r["met"] is False
+
+
+def test_other_amplitude_and_direction():
+    """A 10 deg calibrated saccade: amplitude judged against the request, the 14-15 deg force
+    range flagged as not applying; a leftward saccade's agonist is the LR (left eye)."""
+    r = _saccade(amplitude=9.43, requested=10.0, duration=67.0, velocity=496.0, mr=0.259)
+    rows = report.targets({"saccade": r})
+    amp = by_target(rows, "saccade", "amplitude")
+    assert amp["target"].startswith("amplitude 10 ") and amp["met"] is True and "14 deg" in amp["note"]
+    force = by_target(rows, "saccade", "agonist")
+    assert force["applies"] is False and "14-15 deg" in force["note"]
+    left = copy.deepcopy(r)
+    left["direction"], left["profile"] = "left", {}
+    left["parameter_set"] = "calibrated"
+    assert "(LR)" in by_target(report.targets({"saccade": left}), "saccade", "agonist")["target"]
+
+
+def test_failed_experiment_and_unreadable_result():
+    results = good_results()
+    results["saccade"] = {"error": "eye-orbit experiment saccade: the recti reach -13.70 deg"}
+    results["pretension-sweep"] = {"cases": "garbage"}
+    rows = report.targets(results)
+    sac = [r for r in rows if r["experiment"] == "saccade"]
+    assert [r["target"] for r in sac] == report.STATIC_TARGETS["saccade"]
+    assert all(r["met"] is None and r["result"] == "experiment failed" for r in sac)
+    bad = [r for r in rows if r["experiment"] == "pretension-sweep"]
+    assert len(bad) == 1 and bad[0]["met"] is None and "TypeError" in bad[0]["result"]
+    assert all(r["met"] for r in rows if r["met"] is not None)
+
+
+@pytest.mark.parametrize("name, path", [
+    ("saccade", "saccade_coarse_calibrated_10deg.json"), ("saccade", "saccade_coarse_seed.json"),
+    ("fat-deformation", "fat_deformation_coarse_calibrated.json"),
+    ("fat-modulus-sweep", "fat_modulus_sweep_coarse_calibrated.json"),
+    ("pretension-sweep", "pretension_sweep_coarse_calibrated.json")])
+def test_shipped_results_are_readable(name, path):
+    """The JSON the experiments really write (docs/validation/) has what the table needs."""
+    rows = report.targets({name: json.loads((VALIDATION / path).read_text())})
+    assert rows and all(r["target"] != "results readable" for r in rows)
+    assert any(r["met"] is not None for r in rows)
+
+
+def _write_pngs(out, names):
+    for name in names:
+        for png in report.OUTPUTS[name]["plots"]:
+            (out / png).write_bytes(b"\x89PNG\r\n\x1a\n")
+
+
+def test_report_md(tmp_path):
+    results = good_results()
+    results["fat-modulus-sweep"] = {"error": "ConvergenceError: residual is not finite | (an element inverted?)"}
+    _write_pngs(tmp_path, [n for n in report.EXPERIMENTS if n != "fat-modulus-sweep"])
+    (tmp_path / "fat-modulus-sweep.png").unlink(missing_ok=True)
+    meta = {"model": "coarse", "parameter_set": "calibrated", "amplitude_deg": 14.0, "git_commit": "abc123",
+            "command": ".venv/bin/eye-orbit experiment all --model coarse --parameter-set calibrated --out D"}
+    path = report.write_report(str(tmp_path), results, meta)
+    text = Path(path).read_text()
+    assert Path(path) == tmp_path / "report.md"
+    # header: model, parameter set, commit, the command; no dates, no wall times
+    assert "`coarse`" in text and "`calibrated`" in text and "abc123" in text and meta["command"] in text
+    assert not re.search(r"\b20\d\d-\d\d-\d\d\b", text)
+    assert "123456" not in text and "98765" not in text and "wall_time" not in text
+    # every referenced image exists, relative to the report; every plotted experiment is embedded
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert images and all(not Path(p).is_absolute() and (tmp_path / p).is_file() for p in images)
+    plotted = [n for n in report.EXPERIMENTS if n != "fat-modulus-sweep"]
+    assert set(images) == {p for n in plotted for p in report.OUTPUTS[n]["plots"]}
+    # one section per experiment, the table header, the failure recorded
+    for name in report.EXPERIMENTS:
+        assert f"\n## {name}\n" in text
+    assert text.count("| target | result | met? | note |") == len(report.EXPERIMENTS)
+    assert "residual is not finite" in text and "**failed**" in text
+    # deterministic: the same input gives the same page
+    assert report.render(str(tmp_path), results, meta) == text
+
+
+def test_report_flags_a_missing_plot(tmp_path):
+    report.write_report(str(tmp_path), {"saccade": _saccade()}, {"model": "coarse", "parameter_set": "calibrated"})
+    text = (tmp_path / "report.md").read_text()
+    assert "![" not in text and "`saccade.png` missing" in text
+    assert "git commit: not available" in text
+
+
+def test_git_commit(tmp_path):
+    c = report.git_commit()
+    assert c is None or re.match(r"^[0-9a-f]{40}( \(uncommitted changes\))?$", c)
+    assert report.git_commit(str(tmp_path)) is None     # outside a repository: None, no exception
+
+
+def test_all_is_an_experiment_name():
+    args = cli.build_parser().parse_args(["experiment", "all", "--model", "coarse", "--parameter-set", "seed",
+                                          "--out", "D"])
+    assert args.name == "all" and args.func is cli._experiment
+
+
+def test_all_runs_every_experiment_and_continues_after_a_failure(tmp_path, monkeypatch, capsys):
+    """The orchestration with the experiments stubbed: every one is called once with a copy of
+    the arguments, a failing one (SystemExit, ConvergenceError) is recorded and the others
+    still run, stale files are removed, report.md is written, the exit status is 1."""
+    out = tmp_path / "all"
+    out.mkdir()
+    (out / "saccade.json").write_text(json.dumps(_saccade()))    # stale: must not be reported
+    (out / "saccade.png").write_bytes(b"stale")
+    results, calls = good_results(), []
+
+    def fake(args):
+        calls.append(args.name)
+        assert args.out == str(out) and args.parameter_set == "seed"
+        if args.name == "saccade":
+            raise SystemExit("eye-orbit experiment saccade: the recti reach -13.70 deg")
+        if args.name == "fat-modulus-sweep":
+            raise ConvergenceError("Newton did not converge")
+        (out / f"{args.name}.json").write_text(json.dumps(results[args.name]))
+        _write_pngs(out, [args.name])
+        return 0
+
+    monkeypatch.setattr(cli, "_experiment", fake)
+    args = cli.build_parser().parse_args(["experiment", "all", "--parameter-set", "seed", "--out", str(out)])
+    assert cli._experiment_all(args) == 1
+    assert calls == list(report.EXPERIMENTS) and args.name == "all"
+    text = (out / "report.md").read_text()
+    assert "the recti reach -13.70 deg" in text and "ConvergenceError: Newton did not converge" in text
+    assert not (out / "saccade.json").exists() and not (out / "saccade.png").exists()
+    assert "![saccade]" not in text and "![pretension-sweep](pretension-sweep.png)" in text
+    assert "--parameter-set seed" in text
+    log = capsys.readouterr().out
+    for i, name in enumerate(report.EXPERIMENTS, 1):
+        assert f"[{i}/6] {name} (elapsed" in log
+    assert "[3/6] saccade FAILED" in log and "failed: saccade, fat-modulus-sweep" in log
+
+
+def test_all_exits_zero_when_everything_ran(tmp_path, monkeypatch):
+    results = good_results()
+
+    def fake(args):
+        (tmp_path / f"{args.name}.json").write_text(json.dumps(results[args.name]))
+        return 0
+
+    monkeypatch.setattr(cli, "_experiment", fake)
+    args = cli.build_parser().parse_args(["experiment", "all", "--out", str(tmp_path)])
+    assert cli._experiment_all(args) == 0
+    assert "**failed**" not in (tmp_path / "report.md").read_text()
+
+
+def _without_wall_times(o):
+    if isinstance(o, dict):
+        return {k: _without_wall_times(v) for k, v in o.items() if "wall_time" not in k}
+    if isinstance(o, list):
+        return [_without_wall_times(v) for v in o]
+    return o
+
+
+def test_experiment_json_is_deterministic(tmp_path):
+    """The same command twice gives the same JSON but for wall times, and the same report."""
+    texts, data = [], []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert cli.main(["experiment", "forced-duction", "--model", "coarse", "--parameter-set", "calibrated",
+                         "--out", str(out)]) == 0
+        d = json.loads((out / "forced-duction.json").read_text())
+        data.append(d)
+        report.write_report(str(out), {"forced-duction": d}, {"model": "coarse", "parameter_set": "calibrated"})
+        texts.append((out / "report.md").read_text())
+    assert "wall_time_s" in data[0]["nasal"]           # kept in the JSON ...
+    assert _without_wall_times(data[0]) == _without_wall_times(data[1])
+    assert texts[0] == texts[1]                       # ... and left out of the report
