@@ -12,20 +12,29 @@ muscle:
   kappa: 100.0            # coupled-penalty exponent: bulk ~ mu (2 kappa + 1)/2 ~ 100 mu; |J - 1| ~ ln(2p/mu)/(2 kappa) < 2 % (docs/model.md)
   density: 1060 kg/m^3    # skeletal muscle (Leonard et al. 2021)
   viscosity: 0 Pa s
-  # activation a in [0, 1] -> w_a: P(1, w_a) - P(1, 0) = a * max_active_stress (exact inverse, model.py)
-  activation_mapping: max_active_stress
+  # activation a in [0, 1] drives a Hill-type fibre stress a * max_active_stress * f_L(stretch) added to
+  # the passive Ehret law (materials.muscle): Ehret's w_a sits inside exp(alpha I) and halves the
+  # force per ~5 % of shortening, so the recti could not hold more than 13.7 deg (docs/model.md)
+  activation_mapping: hill
   # F_max ~ 1.2-1.6 N (upat model, Millard parameters) over ~14 mm^2 of cross-section
   max_active_stress: 100 kPa
+  force_length_width: 0.15  # f_L = exp(-(stretch/optimal - 1)^2 / 0.15) (Thelen 2003 form)
+  optimal_stretch: 1.05     # the recti work on the ascending limb (their force grows with length)
+  # force-velocity (Hill 1938, a/F0 = 0.25): extraocular muscle shortens about twice as fast as
+  # fast limb muscle (~10 lengths/s; Close & Luff 1974); without it a bursting muscle's belly
+  # collapses onto its tendon (docs/model.md)
+  max_shortening_rate: 20 1/s
   pretension: {LR: 80 mN, MR: 80 mN, SR: 80 mN, IR: 80 mN}   # Simonsz & Spekreijse 1996 (as seed)
 fat:
   # E = 300 Pa: the seed paper's intraconal value and the low end of the measured range 0.3-3 kPa
   # (reference_values.yaml: E ~ 3 G, G = 2 c10 = 290 Pa, Sci Rep 2024; Yoo et al. bovine fat)
-  intraconal: {E: 300 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 15 Pa s}
-  extraconal: {E: 300 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 15 Pa s}
-  # viscosity: the Delft pig-orbit damping 0.64e-3 N m s/rad read as a sphere turning in a viscous
-  # medium, eta = c / (8 pi a^3) = 15 Pa s (a = 12 mm)
+  intraconal: {E: 300 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 21 Pa s}
+  extraconal: {E: 300 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 21 Pa s}
+  # viscosity: calibrated so that the orbit's rotational damping is the Delft pig-orbit value
+  # 0.64e-3 N m s/rad: 15 Pa s (a sphere turning in a viscous medium, eta = c / (8 pi a^3), a = 12 mm)
+  # gave 0.45e-3 on the coarse mesh (scripts/measure_damping.py), so fat and contact are scaled x1.42
 # calibrated together with mu (same factor, from 300 Pa): a soft layer that lets muscles and fat slide on the globe
-contact: {E: 54.5 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 5 Pa s}
+contact: {E: 54.5 Pa, nu: 0.49, density: 1000 kg/m^3, viscosity: 7 Pa s}
 globe:
   density: 1036 kg/m^3    # 7.5 g globe of the open eye models (upat)
   radius: 12 mm

@@ -19,6 +19,17 @@ def _range(text):
     return a + step * np.arange(n)
 
 
+def _amplitudes(text):
+    """'5,10,20' -> (5.0, 10.0, 20.0), each in (0, 40] deg."""
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated degrees, got {text!r}")
+    if not vals or not all(0 < v <= 40 for v in vals):
+        raise argparse.ArgumentTypeError(f"amplitudes must be in (0, 40] deg, got {text!r}")
+    return vals
+
+
 def _material_curve(args):
     from .config import ConfigError, load
     from .materials import muscle_from_set
@@ -115,6 +126,10 @@ def _status(prefix):
 
 def _experiment(args):
     import os
+    if args.name == "all":
+        return _experiment_all(args)
+    if args.name == "main-sequence":
+        return _experiment_main_sequence(args)
     if args.name == "saccade":
         return _experiment_saccade(args)
     if args.name in ("fat-deformation", "fat-modulus-sweep", "pretension-sweep"):
@@ -258,6 +273,145 @@ def _experiment_sweep(args):
     return 0
 
 
+def _experiment_main_sequence(args):
+    """main-sequence: saccades of 5-30 deg in the four directions against human data."""
+    import csv
+    import os
+    from .config import ConfigError
+    from .experiments import main_sequence
+    from .simulation import Simulation
+    try:
+        sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
+                         progress=_status("resting equilibrium, static solve"))
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"eye-orbit experiment main-sequence: {e}")
+    if sim.cfg["parameter_set"] == "seed":
+        raise SystemExit("eye-orbit experiment main-sequence: the seed set has no saccade planner (its saccade "
+                         "is the paper's ramp); use the calibrated set")
+    os.makedirs(args.out, exist_ok=True)
+    base = os.path.join(args.out, "main-sequence")
+    dirs = [args.direction] if args.direction else ["right", "left", "up", "down"]
+    amplitudes = args.amplitudes or main_sequence.AMPLITUDES_DEG
+    print(f"eye-orbit experiment main-sequence: model {args.model}, parameter set {args.parameter_set}, "
+          f"directions {', '.join(dirs)}", flush=True)
+    result, _ = main_sequence.run(sim, amplitudes=amplitudes, directions=dirs, progress=_status("saccade"))
+    cols = ["direction", "requested_amplitude_deg", "amplitude_deg", "duration_ms", "duration_reference_ms",
+            "peak_velocity_deg_s", "peak_agonist_force_N", "overshoot_deg", "pulse_activation", "pulse_s",
+            "lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "error"]
+    with open(base + ".json", "w") as f:
+        json.dump(result, f, indent=1)
+    with open(base + ".csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(result["cases"])
+    for c in result["cases"]:
+        if "error" in c:
+            print(f"  {c['direction']:5s} {c['requested_amplitude_deg']:4.0f} deg: {c['error']}")
+        else:
+            print(f"  {c['direction']:5s} {c['requested_amplitude_deg']:4.0f} deg: {c['amplitude_deg']:5.2f} deg, "
+                  f"{c['duration_ms'] or float('nan'):5.1f} ms (ref {c['duration_reference_ms']:.0f}), "
+                  f"{c['peak_velocity_deg_s']:4.0f} deg/s (ref {c['velocity_band_deg_s'][0]:.0f}-"
+                  f"{c['velocity_band_deg_s'][1]:.0f}), {c['agonist']} {c['peak_agonist_force_N']:.3f} N")
+    print(f"  all met: {result['all_met']}")
+    _plot_main_sequence(result, base + ".png")
+    print(f"  wrote {base}.json, .csv, .png")
+    return 0
+
+
+def _plot_main_sequence(result, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from .experiments.report import peak_velocity_band
+    from .saccade import main_sequence_duration
+    a = np.linspace(3, 32, 60)
+    band = np.array([peak_velocity_band(x) for x in a])
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    ax1.fill_between(a, band[:, 0], band[:, 1], color="0.85", label="human (Bahill 1975, Baloh 1975)")
+    ax2.plot(a, main_sequence_duration(a) * 1e3, "k--", label="human: 2.2 ms/deg A + 21 ms")
+    for d, mk in zip(("right", "left", "up", "down"), "o^sv"):
+        cs = [c for c in result["cases"] if c["direction"] == d and "error" not in c]
+        if cs:
+            ax1.plot([c["amplitude_deg"] for c in cs], [c["peak_velocity_deg_s"] for c in cs], mk + "-", label=d)
+            ax2.plot([c["amplitude_deg"] for c in cs], [c["duration_ms"] or np.nan for c in cs], mk + "-", label=d)
+    ax1.set_xlabel("amplitude (deg)")
+    ax1.set_ylabel("peak velocity (deg/s)")
+    ax2.set_xlabel("amplitude (deg)")
+    ax2.set_ylabel("duration (ms, 5 % of peak speed)")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("main sequence")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _experiment_all(args):
+    """`experiment all`: every experiment in turn into one directory, each exactly as its own
+    command writes it (the same functions, on a copy of the arguments), then DIR/report.md
+    (experiments/report.py). A failed experiment is recorded in the report and the others
+    still run; the exit status is then 1."""
+    import contextlib
+    import copy
+    import os
+    import traceback
+    from .experiments import report
+    os.makedirs(args.out, exist_ok=True)
+    names = report.EXPERIMENTS
+    results, failed, t0 = {}, [], time.perf_counter()
+    for i, name in enumerate(names, 1):
+        for f in report.OUTPUTS[name]["data"] + report.OUTPUTS[name]["plots"]:
+            with contextlib.suppress(FileNotFoundError):  # an earlier run's files must not stand in for this one's
+                os.remove(os.path.join(args.out, f))
+        print(f"eye-orbit experiment all: [{i}/{len(names)}] {name} "
+              f"(elapsed {time.perf_counter() - t0:.0f} s)", flush=True)
+        sub = copy.copy(args)
+        sub.name = name
+        t1 = time.perf_counter()
+        try:
+            code = _experiment(sub)
+            if code:
+                raise SystemExit(f"eye-orbit experiment {name}: exit status {code}")
+            with open(os.path.join(args.out, f"{name}.json")) as f:
+                results[name] = json.load(f)
+            outcome = "done"
+        except (SystemExit, Exception) as e:  # SystemExit, ConvergenceError, OutOfRange, ...
+            if isinstance(e, SystemExit):
+                msg = e.code if isinstance(e.code, str) else f"eye-orbit experiment {name}: exit status {e.code}"
+            else:
+                traceback.print_exc()
+                msg = f"{type(e).__name__}: {e}"
+            results[name] = {"error": msg}
+            failed.append(name)
+            outcome = f"FAILED ({msg})"
+        print(f"eye-orbit experiment all: [{i}/{len(names)}] {name} {outcome} in {time.perf_counter() - t1:.0f} s "
+              f"(elapsed {time.perf_counter() - t0:.0f} s)", flush=True)
+    meta = {"model": args.model, "parameter_set": args.parameter_set, "amplitude_deg": args.amplitude,
+            "direction": args.direction, "dt_ms": args.dt, "git_commit": report.git_commit(),
+            "command": _experiment_all_command(args)}
+    path = report.write_report(args.out, results, meta)
+    rows = report.targets(results)
+    met = sum(r["met"] is True for r in rows if r["applies"])
+    judged = sum(r["met"] is not None for r in rows if r["applies"])
+    print(f"eye-orbit experiment all: {len(names) - len(failed)}/{len(names)} experiments ran"
+          + (f" (failed: {', '.join(failed)})" if failed else "") + f", {met}/{judged} targets met; "
+          f"wrote {path} (total {time.perf_counter() - t0:.0f} s)", flush=True)
+    return 1 if failed else 0
+
+
+def _experiment_all_command(args):
+    """The command that regenerates an `experiment all` directory (no dates: deterministic)."""
+    import shlex
+    cmd = [".venv/bin/eye-orbit", "experiment", "all", "--model", args.model, "--parameter-set",
+           args.parameter_set, "--out", args.out, "--amplitude", f"{args.amplitude:g}"]
+    if args.direction:
+        cmd += ["--direction", args.direction]
+    if args.dt:
+        cmd += ["--dt", f"{args.dt:g}"]
+    return " ".join(shlex.quote(c) for c in cmd)
+
+
 def _plot_runs(series_by_label, path, title):
     import matplotlib
     matplotlib.use("Agg")
@@ -364,6 +518,57 @@ def _fit_passive(args):
     return 0
 
 
+def _identify_pretension(args):
+    """`identify-pretension`: rectus pretensions from a recorded trajectory (identification.py)."""
+    import os
+    from . import identification as ident
+    from .config import ConfigError, load
+    from .integrators import ConvergenceError
+    name = "eye-orbit identify-pretension"
+    try:
+        muscles = ident.parse_muscles(args.muscles)
+        initial = ident.parse_initial(args.initial, muscles) if args.initial else None
+        load(args.parameter_set)  # fail before reading a long file or building the model
+        traj = ident.read_trajectory(args.trajectory)
+        if args.t_end is not None:
+            if not args.t_end > 0:
+                raise ValueError(f"--t-end must be > 0 ms, got {args.t_end:g}")
+            traj = traj.window(traj.t[0] + args.t_end * 1e-3)
+    except (ConfigError, ValueError) as e:
+        raise SystemExit(f"{name}: {e}")
+    if args.json and not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
+        raise SystemExit(f"{name}: --json: directory {os.path.dirname(os.path.abspath(args.json))!r} does not exist")
+    print(f"{name}: {', '.join(muscles)} from {args.trajectory} ({len(traj)} samples, "
+          f"{traj.t[0] * 1e3:g}-{traj.t[-1] * 1e3:g} ms), model {args.model}, parameter set {args.parameter_set}",
+          flush=True)
+    try:
+        res = ident.identify(traj, muscles, args.model, args.parameter_set, eye=args.eye, initial=initial,
+                             relative=args.relative, progress=_status("simulation"),
+                             rest_progress=_status("resting equilibrium of the parameter set, static solve"))
+    except (ConfigError, ValueError, FileNotFoundError, ConvergenceError) as e:
+        raise SystemExit(f"{name}: {e}")
+    for m in muscles:
+        s = res.sensitivity_deg_per_mN[m]
+        print(f"  {m}: {res.estimate_mN[m]:8.3f} mN (from {res.initial_mN[m]:.3f}), standard error "
+              f"{res.std_error_mN[m]:.3g} mN, {res.std_error_per_noise_mN[m]:.3g} mN per 0.01 deg of noise; "
+              f"sensitivity yaw/pitch/roll {s['yaw']:.2e}/{s['pitch']:.2e}/{s['roll']:.2e} deg/mN")
+    print(f"  Jacobian condition (unit columns) {res.jacobian_condition:.3g}; residual RMS "
+          f"{res.residual_rms_deg:.3g} deg (start {res.initial_residual_rms_deg:.3g} deg)")
+    print(f"  {'converged' if res.converged else 'NOT converged'} ({res.message}) after {res.iterations} iteration(s), "
+          f"{res.simulations} simulations, {res.rest_solves} rest solves, wall time {res.wall_time_s:.0f} s")
+    if res.clipped_activation_samples:
+        print(f"  warning: {res.clipped_activation_samples} activation value(s) clipped to [0, 1] at the estimate")
+    if max(abs(v) for v in res.start_gaze_deg[:2]) > 0.5:
+        print(f"  warning: the first sample looks at {res.start_gaze_deg[0]:.2f}/{res.start_gaze_deg[1]:.2f} deg "
+              "(yaw/pitch), not primary: the formulation takes it as the rest")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"trajectory": str(args.trajectory), "model": args.model, "parameter_set": args.parameter_set,
+                       "eye": args.eye, **res.to_dict()}, f, indent=1)
+        print(f"  wrote {args.json}")
+    return 0 if res.converged else 1
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="eye-orbit", description="Finite-element eye orbit: offline tools.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -387,10 +592,12 @@ def build_parser():
     me.set_defaults(func=_mesh)
     ex = sub.add_parser("experiment", help="run an experiment on the eye model")
     ex.add_argument("name", choices=["rest", "forced-duction", "saccade", "fat-deformation", "fat-modulus-sweep",
-                                     "pretension-sweep"])
+                                     "pretension-sweep", "main-sequence", "all"])
     ex.add_argument("--amplitude", type=float, default=14.0, help="saccade amplitude, deg (calibrated set)")
     ex.add_argument("--direction", choices=["left", "right", "up", "down"], default=None,
                     help="saccade direction in the orbit frame (default: toward the nose)")
+    ex.add_argument("--amplitudes", type=_amplitudes, default=None,
+                    help="main-sequence amplitudes, deg, comma-separated (default 5,10,14,20,30)")
     ex.add_argument("--dt", type=float, default=None, help="time step, ms (default: the parameter set's)")
     ex.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
     ex.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
@@ -412,6 +619,21 @@ def build_parser():
     an.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")
     an.add_argument("--out", required=True, help="output directory (created)")
     an.set_defaults(func=_offline("analyze_main"))
+    ip = sub.add_parser("identify-pretension",
+                        help="estimate rectus pretensions from a recorded trajectory (nonlinear least squares)")
+    ip.add_argument("trajectory", help="CSV as `experiment saccade` writes it: t_s, yaw_rad, pitch_rad, roll_rad, "
+                                       "activation_<m> (the activations relative to the first sample drive the fit)")
+    ip.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
+    ip.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
+    ip.add_argument("--muscles", default="SR,IR", help="recti to identify, e.g. SR,IR or LR,MR,SR,IR")
+    ip.add_argument("--initial", help="starting pretensions, mN: 90,110 (in --muscles order) or SR=90,IR=110 "
+                                      "(default: the parameter set's)")
+    ip.add_argument("--eye", choices=["left", "right"], default="left", help="the recorded eye")
+    ip.add_argument("--t-end", type=float, default=None, help="fit window: the first T ms only (default: all)")
+    ip.add_argument("--relative", action="store_true",
+                    help="fit the angles relative to their first sample (the movement only, not the resting gaze)")
+    ip.add_argument("--json", help="write the estimates and statistics to this JSON file")
+    ip.set_defaults(func=_identify_pretension)
     return p
 
 

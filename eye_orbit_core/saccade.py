@@ -146,6 +146,19 @@ def main_sequence_duration(amplitude_deg):
     return DURATION_SLOPE * amplitude_deg + DURATION_INTERCEPT
 
 
+# the agonist's burst above its step activation: gain x (1 - exp(-A / scale)); the scale is of the
+# order of the saturation constant of exponential main-sequence fits, Vp = Vmax (1 - exp(-A / C))
+# (Baloh et al. 1975); the gain is calibrated once on the 14 deg saccade's force (docs/validation.md)
+BURST_GAIN = 0.65
+BURST_SCALE_DEG = 10.0
+# pulse-to-step slide: 10 ms left a 1.3 deg post-saccadic drift back after a 14 deg saccade (the
+# soft tissues creep for ~0.2 s), 100 ms overshot by 2.6 deg; 40 ms: 0.8 deg (docs/validation.md)
+SLIDE_TAU = 0.040
+
+
+STOP_FRACTION = 0.05  # the eye has stopped below this fraction of its peak speed (movements.THRESHOLD)
+
+
 class OutOfRange(ValueError):
     """The requested gaze cannot be held by the model's recti (activations would leave [0, 1])."""
 
@@ -156,23 +169,31 @@ class SaccadePlanner:
     step: the tonic activations that hold the target in static equilibrium, with reciprocal
       innervation (agonist a_r + k, antagonist max(0, a_r - k), the others at rest), k found by a
       secant search of static FE solves (cached per target);
-    pulse: the agonist bursts at `burst` (1 = maximal recruitment, as motoneurons do in
-      saccades) and the antagonist is silent; the pulse duration is searched on the FE model
-      so that the eye lands on the target (`_search_pulse`; from rest only; from another held
-      position, or with search=False, it is `pulse_fraction` x the main-sequence duration);
-      then both muscles slide to the step with time constant `slide_tau`.
-    Nothing is tuned per amplitude: burst, slide_tau and the search rule are the same for all.
+    pulse: the agonist bursts to burst_activation(A) = step + burst_gain (1 - exp(-A /
+      burst_scale_deg)) (at most 1) and the antagonist is silent. The burst rate of the
+      brainstem's burst neurons grows with the saccade's size and saturates (Van Gisbergen et
+      al. 1981), and in a viscous plant the peak velocity follows the pulse force above the step,
+      so the burst saturates with the scale of the main sequence's velocity. The pulse duration
+      is searched on the FE model so that the eye lands on the target (`_search_pulse`; from
+      rest only; from another held position, or with search=False, it is `pulse_fraction` x the
+      main-sequence duration); then both muscles slide to the step with time constant `slide_tau`.
+    Nothing is tuned per amplitude: the burst law, slide_tau and the search rule are the same
+    for all (burst_gain is calibrated once, docs/validation.md).
     """
 
-    def __init__(self, sim, burst=1.0, pulse_fraction=0.6, slide_tau=0.010, tolerance_deg=0.05,
-                 search=True, settle=0.040, progress=None):
+    def __init__(self, sim, burst_gain=None, burst_scale_deg=BURST_SCALE_DEG, pulse_fraction=0.6,
+                 slide_tau=SLIDE_TAU, tolerance_deg=0.05, search=True, settle=0.080, progress=None):
         self.sim = sim
         self.search = search
         self.landing_tolerance_deg = 0.25
         self.max_trials = 6
         self.settle = float(settle)
         self.progress = progress
-        self.burst = float(burst)
+        self.burst_gain = BURST_GAIN if burst_gain is None else float(burst_gain)
+        self.burst_scale_deg = float(burst_scale_deg)
+        if not self.burst_gain > 0 or not self.burst_scale_deg > 0:
+            raise ValueError(f"burst_gain and burst_scale_deg must be > 0, got {self.burst_gain}, "
+                             f"{self.burst_scale_deg}")
         self.pulse_fraction = float(pulse_fraction)
         self.slide_tau = float(slide_tau)
         self.tolerance = np.radians(tolerance_deg)
@@ -263,6 +284,11 @@ class SaccadePlanner:
         return dict(out)
 
     # ------------------------------------------------------------------ dynamics
+    def burst_activation(self, amplitude_deg, step_activation):
+        """The agonist's activation during the pulse of a saccade of `amplitude_deg`."""
+        extra = self.burst_gain * (1.0 - np.exp(-float(amplitude_deg) / self.burst_scale_deg))
+        return float(min(1.0, step_activation + extra))
+
     def plan(self, amplitude_deg, direction, start_deg=0.0, t0=0.0):
         """Profile for a saccade of `amplitude_deg` in `direction` starting at t0 from the
         held position `start_deg` (deg along the same axis: +left / +down, 0 = primary)."""
@@ -275,14 +301,16 @@ class SaccadePlanner:
         step = self.step_activations(target, direction)
         ag, ant = agonist_antagonist(direction, self.sim.eye)
         guess = self.pulse_fraction * main_sequence_duration(amplitude_deg)
+        pulse_a = self.burst_activation(amplitude_deg, step[ag])
         info = {"kind": "pulse_step", "amplitude_deg": amplitude_deg, "direction": direction,
                 "start_deg": start_deg, "target_deg": target, "agonist": ag, "antagonist": ant,
-                "burst": self.burst, "slide_tau_s": self.slide_tau}
+                "burst_gain": self.burst_gain, "burst_scale_deg": self.burst_scale_deg,
+                "pulse_activation": pulse_a, "slide_tau_s": self.slide_tau}
 
         def make(pulse_s):
             t1 = t0 + pulse_s
             segs = {m: PulseStep(start[m], t0, start[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
-            segs[ag] = PulseStep(start[ag], t0, max(self.burst, step[ag]), t1, step[ag], self.slide_tau)
+            segs[ag] = PulseStep(start[ag], t0, pulse_a, t1, step[ag], self.slide_tau)
             segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
             return ActivationProfile(segs, dict(info, pulse_s=pulse_s))
 
@@ -297,8 +325,9 @@ class SaccadePlanner:
     def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0):
         """Pulse duration that lands the eye on the target: one probe run holds the pulse and
         keeps the state at every step; each candidate duration restarts from its snapshot and
-        runs the slide-step for `settle` s; the landing error (gaze at the end minus target) is
-        zeroed by regula falsi on the step grid. The pulse is simulated once, not per trial."""
+        runs the slide-step until the eye stops (at most `settle` s); the landing error (gaze
+        there minus target) is zeroed by regula falsi on the step grid. The pulse is simulated
+        once, not per trial."""
         sim = self.sim
         axis = 0 if direction in ("left", "right") else 1
         sign = 1.0 if direction in ("left", "down") else -1.0
@@ -309,11 +338,14 @@ class SaccadePlanner:
         sim.reset()
         snaps = {}
         n_max = int(np.ceil((t0 + t_max) / dt))
+        peak_speed, g_prev = 0.0, sim.model.gaze(sim.state)["fick_rad"][axis]
         for k in range(n_max):
             snaps[k] = sim.snapshot()
             sim.set_activations(probe(sim.t))
             sim.step()
             g = sim.model.gaze(sim.state)["fick_rad"][axis]
+            peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
+            g_prev = g
             if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
                 n_max = k + 1
                 break
@@ -321,14 +353,21 @@ class SaccadePlanner:
         steps_used = n_max
 
         def landing(n):
-            """Gaze error (rad, along the direction) after a pulse ending at step n."""
+            """Gaze error (rad, along the direction) where the eye stops after a pulse ending at
+            step n: where its speed falls below STOP_FRACTION of the pulse's peak speed (the
+            saccade's offset, as movements.py measures it), at most `settle` s after the pulse."""
             nonlocal steps_used
             prof = make(n * dt - t0)
             sim.restore(snaps[n])
+            g_prev = sim.model.gaze(sim.state)["fick_rad"][axis]
             for _ in range(int(round(self.settle / dt))):
                 sim.set_activations(prof(sim.t))
                 sim.step()
                 steps_used += 1
+                g = sim.model.gaze(sim.state)["fick_rad"][axis]
+                if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
+                    break
+                g_prev = g
             return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
 
         n0 = int(np.ceil(t0 / dt)) + 1

@@ -8,12 +8,10 @@ real-time factor.
 
 Parameters: model, parameter_set, eye (the node's; the planner steps the same model),
 mode (pulse_step | paper_ramp), axis (horizontal | vertical), targets_deg (positions along the
-axis, +left / +down, 0 = primary; the default [-10] looks 10 deg right; a return from there,
-planned by the rule, made the node's solver fail, and the calibrated recti cannot hold 14 deg:
-docs/validation.md),
+axis, +left / +down, 0 = primary; the default [-10] looks 10 deg right; docs/validation.md),
 or amplitude_deg + direction for one saccade (used when targets_deg is empty), start_delay and
 interval (s of simulated time, counted from the first /clock tick the generator sees), repeat,
-topic, burst, pulse_fraction, slide_tau, search.
+topic, burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search.
 """
 import signal
 import sys
@@ -25,7 +23,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from eye_orbit_core.saccade import OutOfRange, SaccadePlanner, hold, paper_ramp
+from eye_orbit_core.saccade import BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, OutOfRange, SaccadePlanner, hold, paper_ramp
 from eye_orbit_core.simulation import Simulation
 
 
@@ -70,15 +68,18 @@ class SaccadeGenerator(Node):
         d("interval", 0.3, _range(0.05, 60.0, "s of simulated time between saccade onsets"))
         d("repeat", False, ParameterDescriptor(description="cycle through the targets forever"))
         d("topic", "/eye_dynamics/activations", ParameterDescriptor(read_only=True))
-        d("burst", 1.0, _range(0.0, 1.0, "agonist activation during the pulse (1: maximal recruitment)"))
+        d("burst_gain", BURST_GAIN, _range(0.01, 1.0, "agonist burst above its step: gain x (1 - exp(-A / "
+                                                     "burst_scale_deg)), at most activation 1"))
+        d("burst_scale_deg", BURST_SCALE_DEG, _range(0.5, 90.0, "deg, amplitude scale of the burst's saturation"))
         d("pulse_fraction", 0.6, _range(0.1, 1.5, "pulse duration / main-sequence duration"))
-        d("slide_tau", 0.010, _range(0.0, 0.2, "s, pulse-to-step slide time constant"))
+        d("slide_tau", SLIDE_TAU, _range(0.0, 0.2, "s, pulse-to-step slide time constant"))
         d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from rest); "
                                                            "false: pulse_fraction x main-sequence duration",
                                               read_only=True))
         p = {n: self.get_parameter(n).value for n in
              ("model", "parameter_set", "eye", "mode", "axis", "targets_deg", "amplitude_deg", "direction",
-              "start_delay", "interval", "repeat", "topic", "burst", "pulse_fraction", "slide_tau", "search")}
+              "start_delay", "interval", "repeat", "topic", "burst_gain", "burst_scale_deg", "pulse_fraction",
+              "slide_tau", "search")}
         for name, allowed in (("mode", ("pulse_step", "paper_ramp")), ("axis", ("horizontal", "vertical")),
                               ("eye", ("left", "right"))):
             if p[name] not in allowed:
@@ -109,7 +110,8 @@ class SaccadeGenerator(Node):
             ramp = paper_ramp(rest, start=a0, end=min(1.0, a0 + (0.5 - 0.1129)), t0=p["start_delay"])
             self.period, self.final = 0.0, 0.0
             return Sequence([(p["start_delay"], ramp)], rest)
-        planner = SaccadePlanner(sim, p["burst"], p["pulse_fraction"], p["slide_tau"], search=p["search"])
+        planner = SaccadePlanner(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
+                                 pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
         if p["targets_deg"]:
             targets = list(p["targets_deg"])
         else:

@@ -88,8 +88,8 @@ def test_paper_ramp_follows_the_clock(ros):
 
 
 def test_pulse_step_is_the_planners_profile(ros):
-    """Without the dynamic search the profile is the planner's rule: a maximal MR burst with the
-    LR silenced, then the static step that holds 4 deg; the published values are the core's."""
+    """Without the dynamic search the profile is the planner's rule: an MR burst with the LR
+    silenced, then the static step that holds 4 deg; the published values are the core's."""
     _require_exe()
     got, code, text = _run(ros, ["targets_deg:=[-4.0]", "search:=false", "start_delay:=0.005"], t_end=0.15)
     assert code == 0, text
@@ -100,4 +100,5 @@ def test_pulse_step_is_the_planners_profile(ros):
         want = expected(t - t0)
         assert np.allclose(values, [want[m] for m in sim.muscles], atol=1e-6), (t, values, want)
     peak = max(got, key=lambda g: g[1][1])
-    assert peak[1][1] == pytest.approx(1.0) and peak[1][0] == 0.0  # burst and inhibition
+    assert peak[1][1] == pytest.approx(expected.info["pulse_activation"]) and peak[1][0] == 0.0  # burst, inhibition
+    assert peak[1][1] > expected(1.0)["MR"]  # the pulse exceeds the step

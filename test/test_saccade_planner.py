@@ -31,11 +31,24 @@ def test_plan_without_search_is_a_pulse_step(sim):
     prof = planner.plan(5.0, "right", t0=0.01)
     pulse = prof.info["pulse_s"]
     a = prof(0.01 + 0.5 * pulse)
-    assert a["MR"] == pytest.approx(1.0) and a["LR"] == 0.0   # burst and inhibition
-    late = prof(prof.end + 0.01)
     step = planner.step_activations(-5.0, "right")
+    # burst above the step by the saturating law, and inhibition
+    burst = step["MR"] + planner.burst_gain * (1.0 - np.exp(-5.0 / planner.burst_scale_deg))
+    assert a["MR"] == pytest.approx(burst) and a["LR"] == 0.0
+    assert prof.info["pulse_activation"] == pytest.approx(burst)
+    late = prof(prof.end + 0.01)
     assert late["MR"] == pytest.approx(step["MR"], abs=1e-4) and late["LR"] == pytest.approx(step["LR"], abs=1e-4)
     assert prof(0.0) == pytest.approx(sim.rest_activations)
+
+
+def test_burst_grows_with_amplitude_and_saturates_at_full_activation(sim):
+    planner = SaccadePlanner(sim, search=False)
+    extra = [planner.burst_activation(A, 0.2) - 0.2 for A in (2.0, 5.0, 10.0, 20.0, 40.0)]
+    assert all(b > a for a, b in zip(extra, extra[1:]))
+    assert extra[-1] < planner.burst_gain
+    assert planner.burst_activation(30.0, 0.9) == 1.0
+    with pytest.raises(ValueError, match="burst_gain"):
+        SaccadePlanner(sim, burst_gain=0.0)
 
 
 def test_fat_behind_the_globe_follows_about_half_the_rotation(sim):

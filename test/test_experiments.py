@@ -1,0 +1,78 @@
+"""The paper's experiments on the coarse mesh, with the targets the coarse mesh meets asserted
+(physics.md section 5; the ones it does not meet are reported in docs/validation.md, not here).
+
+Each dynamic experiment is minutes on this machine, so each runs once per module."""
+import numpy as np
+import pytest
+
+from eye_orbit_core.experiments import pretension_sweep
+from eye_orbit_core.experiments import saccade as saccade_exp
+from eye_orbit_core.experiments.report import peak_velocity_band
+from eye_orbit_core.saccade import SaccadePlanner
+from eye_orbit_core.simulation import Simulation
+
+
+def total_variation_excess(force):
+    """Total variation of a force curve over that of the smoothest curve with the same start,
+    peak and end (one rise, one fall): 1 for a curve without wiggles, more for chattering."""
+    f = np.asarray(force)
+    smooth = (f.max() - f[0]) + (f.max() - f[-1])
+    return float(np.abs(np.diff(f)).sum() / smooth)
+
+
+def test_total_variation_excess_flags_chattering():
+    t = np.linspace(0, 1, 400)
+    bump = np.exp(-((t - 0.3) / 0.1) ** 2)
+    assert total_variation_excess(bump) == pytest.approx(1.0, abs=1e-3)
+    chatter = bump + 0.05 * np.sin(2 * np.pi * 60 * t)
+    assert total_variation_excess(chatter) > 2.0
+
+
+@pytest.fixture(scope="module")
+def calibrated_14():
+    sim = Simulation("coarse", "calibrated")
+    return saccade_exp.run(sim, 14.0, "right", planner=SaccadePlanner(sim))
+
+
+def test_calibrated_14deg_saccade_lands_and_moves_like_a_human_saccade(calibrated_14):
+    res, series = calibrated_14
+    assert res["profile"]["info"]["kind"] == "pulse_step"
+    assert res["profile"]["info"]["search"]["converged"], res["profile"]["info"]["search"]
+    yaw = np.degrees(series["fick"][:, 0])
+    # lands: the largest excursion toward the nose is the requested 14 deg, within 1 deg
+    assert abs(-yaw.min() - 14.0) <= 1.0, yaw.min()
+    lo, hi = peak_velocity_band(res["amplitude_deg"])
+    assert lo <= res["peak_velocity_deg_s"] <= hi, res["peak_velocity_deg_s"]
+    # reciprocal innervation: the agonist pulls harder than at rest, the antagonist less
+    T = series["tension"]
+    assert T["MR"].max() > 2 * T["MR"][0] and T["LR"].min() < 0.5 * T["LR"][0]
+
+
+def test_calibrated_saccade_force_is_smooth(calibrated_14):
+    res, series = calibrated_14
+    excess = total_variation_excess(series["tension"]["MR"])
+    assert excess < 1.3, excess
+
+
+@pytest.fixture(scope="module")
+def seed_ramp():
+    return saccade_exp.run(Simulation("coarse", "seed"))
+
+
+def test_seed_ramp_reproduces_the_papers_too_fast_saccade(seed_ramp):
+    """physics.md 3.5: the paper's 14 deg in 25 ms is about twice as fast as a human saccade;
+    the seed set, run as printed (the increment from its pretensioned rest), shows it."""
+    res, series = seed_ramp
+    assert res["profile"]["info"]["kind"] == "paper_ramp"
+    assert 10.0 < res["amplitude_deg"] < 20.0
+    assert res["peak_velocity_deg_s"] > 1.5 * peak_velocity_band(res["amplitude_deg"])[1]
+    assert res["duration_ms"] < 30.0
+
+
+def test_pretension_sweep_vertical_grows_horizontal_unchanged():
+    """Paper Figs 10-11 on the seed set (its saccade needs no planning): SR/IR 80 -> 100 mN."""
+    summary, _ = pretension_sweep.run("coarse", "seed")
+    lo, hi = summary["cases"]
+    assert summary["vertical_displacement_grows"]
+    assert abs(hi["vertical_displacement_deg"]) > abs(lo["vertical_displacement_deg"]) + 0.05
+    assert abs(summary["horizontal_change_deg"]) < 0.1
