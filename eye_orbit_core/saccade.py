@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .movements import THRESHOLD
+
 EDGE = 2e-3  # s, rise/fall time of every activation change
 
 # agonist / antagonist of each direction, in the orbit frame of the eye (REP-103: +yaw = left)
@@ -148,15 +150,15 @@ def main_sequence_duration(amplitude_deg):
 
 # the agonist's burst above its step activation: gain x (1 - exp(-A / scale)); the scale is of the
 # order of the saturation constant of exponential main-sequence fits, Vp = Vmax (1 - exp(-A / C))
-# (Baloh et al. 1975); the gain is calibrated once on the 14 deg saccade's force (docs/validation.md)
+# (Baloh et al. 1975); the gain was set once, on the 14 deg saccade, so that its peak velocity is
+# inside the main-sequence band (0.5 gave 379 deg/s and a 74 ms pulse; docs/validation.md)
 BURST_GAIN = 0.65
 BURST_SCALE_DEG = 10.0
 # pulse-to-step slide: 10 ms left a 1.3 deg post-saccadic drift back after a 14 deg saccade (the
 # soft tissues creep for ~0.2 s), 100 ms overshot by 2.6 deg; 40 ms: 0.8 deg (docs/validation.md)
 SLIDE_TAU = 0.040
 
-
-STOP_FRACTION = 0.05  # the eye has stopped below this fraction of its peak speed (movements.THRESHOLD)
+STOP_FRACTION = THRESHOLD  # the eye has stopped below this fraction of its peak speed, as movements.py measures
 
 
 class OutOfRange(ValueError):
@@ -178,7 +180,7 @@ class SaccadePlanner:
       rest only; from another held position, or with search=False, it is `pulse_fraction` x the
       main-sequence duration); then both muscles slide to the step with time constant `slide_tau`.
     Nothing is tuned per amplitude: the burst law, slide_tau and the search rule are the same
-    for all (burst_gain is calibrated once, docs/validation.md).
+    for all (burst_gain and slide_tau were set once, on the 14 deg saccade, docs/validation.md).
     """
 
     def __init__(self, sim, burst_gain=None, burst_scale_deg=BURST_SCALE_DEG, pulse_fraction=0.6,

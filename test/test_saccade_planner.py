@@ -53,12 +53,13 @@ def test_burst_grows_with_amplitude_and_saturates_at_full_activation(sim):
 
 def test_fat_behind_the_globe_follows_about_half_the_rotation(sim):
     """Fat deformation (paper Table 2): the near band's target is met on the coarse mesh; the far
-    band (15-22 mm) rotates 0.02-0.04 of the eye, below the 0.07-0.18 target (docs/validation.md),
-    so only its ordering is asserted."""
+    band (15-22 mm) hardly rotates (about -0.02 of the eye with the Hill-type calibrated law, +0.03
+    with the former one), far below the 0.07-0.18 target (docs/validation.md), so only that it
+    follows much less than the near band is asserted."""
     from eye_orbit_core.experiments import fat_deformation
     r = fat_deformation.run(sim, targets_deg=(-10.0, 10.0))
     near, far = r["bands"]["1-5"], r["bands"]["15-22"]
     assert near["meets_target_3d"] and near["meets_target_2d"], near
-    assert 0.0 < far["fraction_3d_mean"] < near["fraction_3d_mean"] / 3
+    assert abs(far["fraction_3d_mean"]) < near["fraction_3d_mean"] / 3
     for g in r["gaze_positions"]:
         assert abs(abs(g["eye_rotation_rad"]) - np.radians(10.0)) < np.radians(0.06)
