@@ -179,10 +179,8 @@ def test_failed_experiment_and_unreadable_result():
 
 
 @pytest.mark.parametrize("name, path", [
-    ("saccade", "saccade_coarse_calibrated_10deg.json"), ("saccade", "saccade_coarse_seed.json"),
-    ("fat-deformation", "fat_deformation_coarse_calibrated.json"),
-    ("fat-modulus-sweep", "fat_modulus_sweep_coarse_calibrated.json"),
-    ("pretension-sweep", "pretension_sweep_coarse_calibrated.json")])
+    ("saccade", "saccade_coarse_seed.json")] + [
+    (name, f"runs/coarse_calibrated/{name}.json") for name in report.EXPERIMENTS])
 def test_shipped_results_are_readable(name, path):
     """The JSON the experiments really write (docs/validation/) has what the table needs."""
     rows = report.targets({name: json.loads((VALIDATION / path).read_text())})

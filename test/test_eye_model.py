@@ -25,7 +25,8 @@ def rest_result(coarse):
 
 
 def test_activation_mapping_is_the_exact_inverse_at_rest_length():
-    m = config.load("calibrated")["muscle"]
+    # the max_active_stress mapping (the calibrated set before its Hill term) on the calibrated constants
+    m = dict(config.load("calibrated")["muscle"], activation_mapping="max_active_stress")
     law = muscle(m["mu"], m["alpha"], m["beta"], m["w0"])
     for a in (0.0, 0.05, 0.3, 1.0):
         w = activation_to_wa(a, m)
@@ -33,6 +34,8 @@ def test_activation_mapping_is_the_exact_inverse_at_rest_length():
         assert active == pytest.approx(a * m["max_active_stress"], rel=1e-12, abs=1e-9)
     seed = config.load("seed")["muscle"]
     assert activation_to_wa(0.37, seed) == 0.37
+    # hill: the activation itself drives the Hill term
+    assert activation_to_wa(0.37, config.load("calibrated")["muscle"]) == 0.37
 
 
 def test_model_regions_and_constraints(coarse):
