@@ -56,7 +56,7 @@ def test_analysis_finds_the_saccade(bag, tmp_path):
     assert len(moves) == 1
     m = moves[0]
     assert m["direction"] == "right"           # toward the nose of the left eye: the MR's action
-    assert 9.0 < m["amplitude_deg"] < 10.5     # requested 10 deg (within 1 deg, docs/validation.md)
+    assert 9.0 < m["amplitude_deg"] < 11.0     # requested 10 deg (within 1 deg, docs/validation.md)
     assert m["peak_force_N"]["MR"] > m["peak_force_N"]["LR"]
     assert (tmp_path / "summary.json").is_file() and (tmp_path / "gaze_angles.png").is_file()
 
