@@ -2,8 +2,8 @@
 ARGS=--targets=-10` (eye_dynamics on the coarse model, calibrated set, driven by
 saccade_generator). Docs use it; these tests keep it readable and meaningful.
 
-Replaying it (`eye-orbit replay`, 312 steps) reproduced its gaze exactly (0 rad) when it was
-recorded; that takes 1-3 minutes, so the suite checks replay on a short bag (test_offline.py).
+Replaying it (`eye-orbit replay`, 509 steps) reproduced its gaze exactly (0 rad) when it was
+recorded (137 s); that is too slow for the suite, which checks replay on a short bag (test_offline.py).
 """
 from pathlib import Path
 
