@@ -46,12 +46,13 @@ def _element(e, u, v, acc, tets, dN, V0, code, params, fibre, act, nodal_vol, pb
         U, dU, d2U = volumetric(code[e], params[e], det3(F))
         W += U
         add_pressure(dU, d2U, F, H, want_K, P, A)
-    if eta[e] > 0.0:
-        _gradient_into(v, tets, e, G, Fd)
-        add_kelvin_voigt(eta[e], F, Fd, cV, want_K, P, A, S3, S9)
     p = params[e]
-    if code[e] == MUSCLE and p[5] > 0.0 and p[8] > 0.0 and act[e] != 0.0:
+    force_velocity = code[e] == MUSCLE and p[5] > 0.0 and p[8] > 0.0 and act[e] != 0.0
+    if eta[e] > 0.0 or force_velocity:
         _gradient_into(v, tets, e, G, Fd)
+    if eta[e] > 0.0:
+        add_kelvin_voigt(eta[e], F, Fd, cV, want_K, P, A, S3, S9)
+    if force_velocity:
         add_force_velocity(act[e] * p[5], p[6], p[7], p[8], F, Fd, fibre[e], cV, want_K, P, A, S3[5])
     V = V0[e]
     mm = rho[e] * V / 20.0  # consistent mass: mm (1 + delta_ab) I
