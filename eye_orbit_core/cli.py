@@ -184,7 +184,7 @@ def _experiment_saccade(args):
     import numpy as np
     from .config import ConfigError
     from .experiments import saccade
-    from .saccade import OutOfRange, SaccadePlanner
+    from .saccade import OutOfRange
     from .simulation import Simulation
     if not 0 < args.amplitude <= 40:
         raise SystemExit(f"eye-orbit experiment saccade: --amplitude must be in (0, 40] deg, got {args.amplitude}")
@@ -198,8 +198,7 @@ def _experiment_saccade(args):
           f"dt {sim.dt * 1e3:g} ms", flush=True)
     from .integrators import ConvergenceError
     try:
-        result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10),
-                                     planner=SaccadePlanner(sim))
+        result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10))
     except (OutOfRange, ConvergenceError) as e:
         raise SystemExit(f"eye-orbit experiment saccade: {e}")
     base = os.path.join(args.out, "saccade")

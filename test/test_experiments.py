@@ -28,6 +28,38 @@ def test_total_variation_excess_flags_chattering():
     assert total_variation_excess(chatter) > 2.0
 
 
+def test_a_plan_is_made_once_per_model_and_request(monkeypatch):
+    """`experiment all` plans its saccade once: profile_for reuses a plan for the same model
+    hash, time step and request, plans again when any of them differs, and hands out copies."""
+    from types import SimpleNamespace
+    from eye_orbit_core.saccade import ActivationProfile, PulseStep
+    calls = []
+
+    class CountingPlanner:
+        def __init__(self, sim):
+            self.sim = sim
+
+        def plan(self, amplitude_deg, direction, t0=0.0):
+            calls.append((self.sim.model_hash, amplitude_deg, direction))
+            return ActivationProfile({"MR": PulseStep(0.2, t0, 0.8, t0 + 0.03, 0.4, 0.04)},
+                                     {"kind": "pulse_step", "search": {"trials": [(0.03, 0.1)]}})
+
+    monkeypatch.setattr(saccade_exp, "SaccadePlanner", CountingPlanner)
+    monkeypatch.setattr(saccade_exp, "_PLANS", {})
+    sim = SimpleNamespace(cfg={"parameter_set": "calibrated"}, eye="left", model_hash="a", dt=1e-3, rho_inf=0.8)
+    first = saccade_exp.profile_for(sim, 14.0, "right")
+    first.segments["MR"].pulse = 0.0   # a caller changing its copy must not change the plan
+    second = saccade_exp.profile_for(sim, 14.0, "right")
+    assert len(calls) == 1 and second.segments["MR"].pulse == 0.8
+    assert second.to_dict() == CountingPlanner(sim).plan(14.0, "right", saccade_exp.LEAD).to_dict()
+    calls.clear()
+    saccade_exp.profile_for(sim, 10.0, "right")
+    saccade_exp.profile_for(sim, 14.0, "left")
+    saccade_exp.profile_for(SimpleNamespace(**dict(vars(sim), model_hash="b")), 14.0, "right")
+    saccade_exp.profile_for(SimpleNamespace(**dict(vars(sim), dt=5e-4)), 14.0, "right")
+    assert len(calls) == 4
+
+
 @pytest.fixture(scope="module")
 def calibrated_14():
     sim = Simulation("coarse", "calibrated")

@@ -9,12 +9,13 @@ runs the paper's increment (+0.3871 in 20 ms) from the MR's resting w_a; `litera
 printed numbers;
 calibrated set: the planner's pulse-step with antagonist inhibition (saccade.py).
 """
+import copy
 import time
 
 import numpy as np
 
 from .. import movements
-from ..saccade import SaccadePlanner, paper_ramp
+from ..saccade import ActivationProfile, SaccadePlanner, paper_ramp
 
 SETTLE = 0.080  # s simulated after the profile stops changing
 LEAD = 0.005    # s at rest before the saccade starts
@@ -54,6 +55,12 @@ def simulate(sim, profile, t_end, progress=None):
     return out
 
 
+# plans made by the default planner in this process, keyed by what they depend on (the model's
+# hash covers mesh, parameters and eye): `experiment all` plans the saccade once, and the sweeps'
+# baseline cases (the default model) reuse it instead of repeating the search
+_PLANS = {}
+
+
 def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=False):
     """The experiment's activation profile for the simulation's parameter set."""
     if sim.cfg["parameter_set"] == "seed":
@@ -62,8 +69,12 @@ def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=F
         a0 = sim.rest_activations["MR"]
         return paper_ramp(sim.rest_activations, start=a0, end=a0 + (0.5 - 0.1129), t0=LEAD)
     direction = direction or default_direction(sim.eye)
-    planner = planner or SaccadePlanner(sim)
-    return planner.plan(amplitude_deg, direction, t0=LEAD)
+    if planner is not None:
+        return planner.plan(amplitude_deg, direction, t0=LEAD)
+    key = (sim.model_hash, sim.dt, sim.rho_inf, float(amplitude_deg), direction)
+    if key not in _PLANS:
+        _PLANS[key] = SaccadePlanner(sim).plan(amplitude_deg, direction, t0=LEAD).to_dict()
+    return ActivationProfile.from_dict(copy.deepcopy(_PLANS[key]))
 
 
 def default_direction(eye):
