@@ -293,16 +293,21 @@ def _experiment_main_sequence(args):
     amplitudes = args.amplitudes or main_sequence.AMPLITUDES_DEG
     print(f"eye-orbit experiment main-sequence: model {args.model}, parameter set {args.parameter_set}, "
           f"directions {', '.join(dirs)}", flush=True)
-    result, _ = main_sequence.run(sim, amplitudes=amplitudes, directions=dirs, progress=_status("saccade"))
     cols = ["direction", "requested_amplitude_deg", "amplitude_deg", "duration_ms", "duration_reference_ms",
             "peak_velocity_deg_s", "peak_agonist_force_N", "overshoot_deg", "pulse_activation", "pulse_s",
             "lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "error"]
-    with open(base + ".json", "w") as f:
-        json.dump(result, f, indent=1)
-    with open(base + ".csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(result["cases"])
+
+    def write(result):  # after every case: a stopped run keeps what it finished ("complete": false)
+        with open(base + ".json", "w") as f:
+            json.dump(result, f, indent=1)
+        with open(base + ".csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(result["cases"])
+
+    result, _ = main_sequence.run(sim, amplitudes=amplitudes, directions=dirs, progress=_status("saccade"),
+                                  on_case=write)
+    write(result)
     for c in result["cases"]:
         if "error" in c:
             print(f"  {c['direction']:5s} {c['requested_amplitude_deg']:4.0f} deg: {c['error']}")

@@ -8,7 +8,6 @@ oculomotor literature measures them and compared with human data (docs/validatio
 """
 import time
 
-
 from ..saccade import OutOfRange, SaccadePlanner, main_sequence_duration
 from . import saccade as saccade_exp
 from .report import DURATION_TOLERANCE, peak_velocity_band
@@ -34,8 +33,11 @@ def assess(requested_deg, result):
     }
 
 
-def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down"), progress=None):
-    """One saccade from rest per (direction, amplitude); returns (summary, series by case)."""
+def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down"), progress=None,
+        on_case=None):
+    """One saccade from rest per (direction, amplitude); returns (summary, series by case).
+    on_case(summary so far) is called after each case, so a long run that is stopped keeps
+    the cases it finished."""
     t0 = time.perf_counter()
     planner = SaccadePlanner(sim)
     cases, series_by_case = [], {}
@@ -61,9 +63,16 @@ def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down
             cases.append(entry)
             if progress:
                 progress(len(cases), n)
-    checks = ("lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing")
-    summary = {"cases": cases,
-               "all_met": {c: bool(all(x.get(c, False) for x in cases)) for c in checks},
-               "duration_tolerance": DURATION_TOLERANCE,
-               "wall_time_s": time.perf_counter() - t0}
-    return summary, series_by_case
+            if on_case:
+                on_case(_summary(cases, n, t0))
+    return _summary(cases, n, t0), series_by_case
+
+
+CHECKS = ("lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing")
+
+
+def _summary(cases, n, t0):
+    return {"cases": list(cases), "complete": len(cases) == n,
+            "all_met": {c: bool(all(x.get(c, False) for x in cases)) for c in CHECKS},
+            "duration_tolerance": DURATION_TOLERANCE,
+            "wall_time_s": time.perf_counter() - t0}

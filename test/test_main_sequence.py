@@ -1,0 +1,51 @@
+"""The main-sequence experiment's judging and bookkeeping, with the FE saccade replaced by a stub
+(the planned saccades themselves are minutes each: test_experiments.py runs one, and
+docs/validation.md records the full run)."""
+from types import SimpleNamespace
+
+import pytest
+
+from eye_orbit_core.experiments import main_sequence
+from eye_orbit_core.saccade import OutOfRange, main_sequence_duration
+
+
+def _result(amplitude, duration_ms, velocity, overshoot=0.1, second=None):
+    moves = [{"amplitude_deg": amplitude}] + ([{"amplitude_deg": second}] if second else [])
+    info = {"agonist": "MR", "pulse_activation": 0.7, "pulse_s": 0.03, "search": {"converged": True}}
+    return {"amplitude_deg": amplitude, "duration_ms": duration_ms, "peak_velocity_deg_s": velocity,
+            "overshoot_deg": overshoot, "final_gaze_deg": [-amplitude, 0.0, 0.0], "movements": moves,
+            "profile": {"info": info}, "peak_force_N": {"MR": 0.4, "LR": 0.05}}
+
+
+def test_assess_judges_each_target_at_the_measured_amplitude():
+    human = main_sequence_duration(10.0) * 1e3
+    good = main_sequence.assess(10.0, _result(10.0, human, 420.0))
+    assert good["lands_within_1deg"] and good["duration_ok"] and good["peak_velocity_ok"] and good["no_ringing"]
+    assert good["duration_reference_ms"] == pytest.approx(human)
+    assert not main_sequence.assess(10.0, _result(8.9, human, 420.0))["lands_within_1deg"]
+    assert not main_sequence.assess(10.0, _result(10.0, 1.3 * human, 420.0))["duration_ok"]
+    assert not main_sequence.assess(10.0, _result(10.0, human, 900.0))["peak_velocity_ok"]
+    assert not main_sequence.assess(10.0, _result(10.0, human, 420.0, second=0.8))["no_ringing"]
+    assert not main_sequence.assess(10.0, _result(10.0, human, 420.0, overshoot=1.5))["no_ringing"]
+    # a corrective movement below 0.5 deg is not ringing
+    assert main_sequence.assess(10.0, _result(10.0, human, 420.0, second=0.3))["no_ringing"]
+
+
+def test_run_reports_every_case_as_it_goes_and_keeps_out_of_range_ones(monkeypatch):
+    def fake_run(sim, A, d, planner=None):
+        if A > 20:
+            raise OutOfRange(f"the recti cannot turn the eye further {d}")
+        return _result(A, main_sequence_duration(A) * 1e3, 400.0), {"t": []}
+
+    monkeypatch.setattr(main_sequence.saccade_exp, "run", fake_run)
+    monkeypatch.setattr(main_sequence, "SaccadePlanner", lambda sim: None)
+    seen = []
+    summary, series = main_sequence.run(SimpleNamespace(), amplitudes=(10.0, 30.0), directions=("right", "up"),
+                                        on_case=lambda s: seen.append(s))
+    assert [len(s["cases"]) for s in seen] == [1, 2, 3, 4]
+    assert [s["complete"] for s in seen] == [False, False, False, True] and summary["complete"]
+    assert "cannot turn" in summary["cases"][1]["error"] and set(series) == {("right", 10.0), ("up", 10.0)}
+    # an out-of-range case fails every check of the summary
+    assert summary["all_met"] == {c: False for c in main_sequence.CHECKS}
+    ok, _ = main_sequence.run(SimpleNamespace(), amplitudes=(10.0,), directions=("right",))
+    assert ok["all_met"]["lands_within_1deg"] and ok["all_met"]["no_ringing"]
