@@ -28,6 +28,10 @@ class _Wrapped:
         return self.factor(b)
 
 
+# shifts tried on an indefinite tangent, A + s diag(|A|) (0: A itself)
+SHIFT_LEVELS = (0.0, 1e-3, 1e-2, 1e-1, 1.0)
+
+
 class SymmetricSolver:
     def __init__(self, shift_indefinite=False):
         self._factor = None
@@ -36,7 +40,9 @@ class SymmetricSolver:
         self._tag = None
         self.fallbacks = 0
         self.shifted = 0
+        self.factorizations = 0         # numeric factorizations tried, including refused ones
         self.shift_indefinite = shift_indefinite
+        self._level = 0                 # index in SHIFT_LEVELS of the last factorization that held
 
     def has_factor(self, tag=None):
         """True when a factorization made for `tag` is kept (see resolve)."""
@@ -57,6 +63,7 @@ class SymmetricSolver:
             if key not in self._analyses:
                 self._analyses[key] = cholmod.analyze(A, mode=mode, ordering_method="default")
             factor = self._analyses[key]
+            self.factorizations += 1
             factor.cholesky_inplace(A)
         return factor
 
@@ -67,22 +74,27 @@ class SymmetricSolver:
         # CSR of a symmetric matrix, transposed, is its CSC form without a copy
         A = A.T if sp.issparse(A) and A.format == "csr" else sp.csc_matrix(A)
         if cholmod is not None:
-            try:
-                self._factor = self._factorize(A, "supernodal")
+            # a Levenberg-Marquardt-like shift A + s diag(A) on an indefinite A: still a descent
+            # direction for Newton (which converges to the same solution, in more but far cheaper
+            # iterations). Successive tangents of a run are alike, so the search starts one
+            # level below the last shift that held instead of at A itself: each refused level
+            # costs a factorization, and this walks back down as soon as a smaller shift holds.
+            start = max(self._level - 1, 0) if self.shift_indefinite else 0
+            D = None
+            for level in range(start, len(SHIFT_LEVELS) if self.shift_indefinite else 1):
+                s = SHIFT_LEVELS[level]
+                if s > 0 and D is None:
+                    D = sp.diags(np.abs(A.diagonal()))
+                try:
+                    self._factor = self._factorize(A if s == 0 else (A + s * D).tocsc(), "supernodal")
+                except cholmod.CholmodNotPositiveDefiniteError:
+                    if s == 0:
+                        self.fallbacks += 1
+                    continue
+                self._level = level
+                self.shifted += s > 0
                 return self._factor(b)
-            except cholmod.CholmodNotPositiveDefiniteError:
-                self.fallbacks += 1
-            if self.shift_indefinite:
-                # a Levenberg-Marquardt-like shift A + s diag(A): still a descent direction for
-                # Newton (which converges to the same solution, in more but far cheaper iterations)
-                D = sp.diags(np.abs(A.diagonal()))
-                for s in (1e-3, 1e-2, 1e-1, 1.0):
-                    try:
-                        self._factor = self._factorize((A + s * D).tocsc(), "supernodal")
-                        self.shifted += 1
-                        return self._factor(b)
-                    except cholmod.CholmodNotPositiveDefiniteError:
-                        continue
+            self._level = 0
             try:
                 ldl = self._factorize(A, "simplicial")
                 x = ldl(b)

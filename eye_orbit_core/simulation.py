@@ -107,8 +107,12 @@ class Simulation:
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
         self.model_hash = self._hash(mesh)
         self.rest_activations, self._rest_state = self._resting(use_cache, progress)
-        self._newton = newton or NewtonSettings(reuse_tangent=True, rtol=1e-7, shift_indefinite=True,
-                                                         max_iterations=40)
+        # modified Newton; refactor only when an iteration reduces the residual by less than
+        # half: the tangents of bursting muscles are indefinite and factored shifted, whose
+        # fresh factorizations converge linearly anyway (a 14 deg pulse and slide on the coarse
+        # mesh: 242 factorizations in 120 steps instead of 557 at 0.25, 27 % less wall time)
+        self._newton = newton or NewtonSettings(reuse_tangent=True, reuse_ratio=0.5, rtol=1e-7,
+                                                shift_indefinite=True, max_iterations=40)
         self.reset()
 
     # ------------------------------------------------------------------ set-up

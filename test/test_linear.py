@@ -34,3 +34,29 @@ def test_shifted_direction_is_a_positive_definite_solve():
     D = np.abs(B.diagonal())
     shifts = [c for c in (1e-3, 1e-2, 1e-1, 1.0) if np.linalg.eigvalsh(B.toarray() + c * np.diag(D)).min() > 0]
     assert np.allclose((B + shifts[0] * sp.diags(D)) @ x, b, atol=1e-9)
+
+
+def test_shift_search_starts_below_the_last_shift_that_held():
+    """A run's tangents are alike: the next solve starts one level below the shift that held
+    (fewer refused factorizations), and walks back down to the unshifted matrix."""
+    b = np.ones(50)
+    B = _laplacian(50, 0.5)
+    D = np.abs(B.diagonal())
+
+    def smallest_shift(M):
+        return next(c for c in (0.0, 1e-3, 1e-2, 1e-1, 1.0)
+                    if np.linalg.eigvalsh(M.toarray() + c * np.diag(D)).min() > 0)
+
+    need = smallest_shift(B)
+    assert need >= 1e-2  # so that the first search refuses at least two levels
+    s = SymmetricSolver(shift_indefinite=True)
+    s.solve(B, b)
+    first = s.factorizations
+    x = s.solve(B, b)
+    assert s.factorizations - first == 2  # one level below (refused), then the one that held
+    assert np.allclose((B + need * sp.diags(D)) @ x, b, atol=1e-9)
+    assert s.factorizations - first < first
+    A = _laplacian(50, 0.0)  # definite: the search walks down a level per solve, to A itself
+    for _ in range(4):
+        x = s.solve(A, b)
+    assert np.allclose(A @ x, b, atol=1e-10)
