@@ -1,6 +1,7 @@
 """The offline command line: `eye-orbit <command>`."""
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -125,15 +126,29 @@ def _status(prefix):
 
 
 def _experiment(args):
-    import os
+    """Dispatch; every single experiment's JSON is stamped with the git commit of the code as
+    it was when the experiment started (the tree may change during an hour-long run)."""
+    from .experiments import report
     if args.name == "all":
         return _experiment_all(args)
+    if args.name == "report":
+        return _experiment_report(args)
+    commit = getattr(args, "git_commit", None) or report.git_commit()
     if args.name == "main-sequence":
-        return _experiment_main_sequence(args)
-    if args.name == "saccade":
-        return _experiment_saccade(args)
-    if args.name in ("fat-deformation", "fat-modulus-sweep", "pretension-sweep"):
-        return _experiment_sweep(args)
+        code = _experiment_main_sequence(args)
+    elif args.name == "saccade":
+        code = _experiment_saccade(args)
+    elif args.name in ("fat-deformation", "fat-modulus-sweep", "pretension-sweep"):
+        code = _experiment_sweep(args)
+    else:
+        code = _experiment_static(args)
+    if not code:
+        report.stamp(os.path.join(args.out, f"{args.name}.json"), commit)
+    return code
+
+
+def _experiment_static(args):
+    """rest and forced-duction: JSON, XDMF series, and the forced-duction plot."""
     from . import eye_geometry
     from .config import ConfigError
     from .model import EyeModel
@@ -363,6 +378,7 @@ def _experiment_all(args):
     from .experiments import report
     os.makedirs(args.out, exist_ok=True)
     names = report.EXPERIMENTS
+    commit = report.git_commit()  # the code that runs: the tree may change during the run
     results, failed, t0 = {}, [], time.perf_counter()
     for i, name in enumerate(names, 1):
         for f in report.OUTPUTS[name]["data"] + report.OUTPUTS[name]["plots"]:
@@ -372,6 +388,7 @@ def _experiment_all(args):
               f"(elapsed {time.perf_counter() - t0:.0f} s)", flush=True)
         sub = copy.copy(args)
         sub.name = name
+        sub.git_commit = commit
         t1 = time.perf_counter()
         try:
             code = _experiment(sub)
@@ -392,7 +409,7 @@ def _experiment_all(args):
         print(f"eye-orbit experiment all: [{i}/{len(names)}] {name} {outcome} in {time.perf_counter() - t1:.0f} s "
               f"(elapsed {time.perf_counter() - t0:.0f} s)", flush=True)
     meta = {"model": args.model, "parameter_set": args.parameter_set, "amplitude_deg": args.amplitude,
-            "direction": args.direction, "dt_ms": args.dt, "git_commit": report.git_commit(),
+            "direction": args.direction, "dt_ms": args.dt, "git_commit": commit,
             "command": _experiment_all_command(args)}
     path = report.write_report(args.out, results, meta)
     rows = report.targets(results)
@@ -402,6 +419,44 @@ def _experiment_all(args):
           + (f" (failed: {', '.join(failed)})" if failed else "") + f", {met}/{judged} targets met; "
           f"wrote {path} (total {time.perf_counter() - t0:.0f} s)", flush=True)
     return 1 if failed else 0
+
+
+def _experiment_report(args):
+    """`experiment report`: DIR/report.md from the experiments' JSON files already in DIR (run
+    one by one, or an `experiment all` that was stopped); absent ones are "not run"."""
+    import os
+    from .experiments import report
+    if not os.path.isdir(args.out):
+        raise SystemExit(f"eye-orbit experiment report: {args.out} is not a directory")
+    results, commits = {}, set()
+    for name in report.EXPERIMENTS:
+        path = os.path.join(args.out, f"{name}.json")
+        if not os.path.isfile(path):
+            continue
+        try:
+            with open(path) as f:
+                results[name] = json.load(f)
+        except (OSError, ValueError) as e:
+            results[name] = {"error": f"{path} is unreadable: {e}"}
+            continue
+        commits.add(results[name].get("git_commit") or "not recorded")
+    if not results:
+        raise SystemExit(f"eye-orbit experiment report: no experiment JSON in {args.out} "
+                         f"(expected {', '.join(n + '.json' for n in report.EXPERIMENTS)})")
+    first = next(r for r in results.values() if "error" not in r) if any("error" not in r for r in
+                                                                           results.values()) else {}
+    meta = {"model": first.get("model", args.model), "parameter_set": first.get("parameter_set", args.parameter_set),
+            "git_commit": ", ".join(sorted(commits)),
+            "command": " ; ".join(f".venv/bin/eye-orbit experiment {n} --model {args.model} --parameter-set "
+                                  f"{args.parameter_set} --out {args.out}" for n in results)
+            + f" ; .venv/bin/eye-orbit experiment report --out {args.out}"}
+    path = report.write_report(args.out, results, meta)
+    rows = report.targets(results)
+    met = sum(r["met"] is True for r in rows if r["applies"])
+    judged = sum(r["met"] is not None for r in rows if r["applies"])
+    print(f"eye-orbit experiment report: {len(results)}/{len(report.EXPERIMENTS)} experiments found, "
+          f"{met}/{judged} targets met; wrote {path}")
+    return 0
 
 
 def _experiment_all_command(args):
@@ -596,7 +651,7 @@ def build_parser():
     me.set_defaults(func=_mesh)
     ex = sub.add_parser("experiment", help="run an experiment on the eye model")
     ex.add_argument("name", choices=["rest", "forced-duction", "saccade", "fat-deformation", "fat-modulus-sweep",
-                                     "pretension-sweep", "main-sequence", "all"])
+                                     "pretension-sweep", "main-sequence", "all", "report"])
     ex.add_argument("--amplitude", type=float, default=14.0, help="saccade amplitude, deg (calibrated set)")
     ex.add_argument("--direction", choices=["left", "right", "up", "down"], default=None,
                     help="saccade direction in the orbit frame (default: toward the nose)")

@@ -312,3 +312,41 @@ def test_experiment_json_is_deterministic(tmp_path):
     assert "wall_time_s" in data[0]["nasal"]           # kept in the JSON ...
     assert _without_wall_times(data[0]) == _without_wall_times(data[1])
     assert texts[0] == texts[1]                       # ... and left out of the report
+
+
+def test_single_experiment_json_records_the_commit_it_started_with(tmp_path, monkeypatch):
+    commits = iter(["aaaa", "bbbb"])
+    monkeypatch.setattr(report, "git_commit", lambda path=None: next(commits))
+
+    def fake_saccade(args):
+        report.git_commit()  # the tree changes during the run: a later look sees "bbbb"
+        (tmp_path / "saccade.json").write_text(json.dumps(_saccade()))
+        return 0
+
+    monkeypatch.setattr(cli, "_experiment_saccade", fake_saccade)
+    args = cli.build_parser().parse_args(["experiment", "saccade", "--out", str(tmp_path)])
+    assert cli._experiment(args) == 0
+    assert json.loads((tmp_path / "saccade.json").read_text())["git_commit"] == "aaaa"
+
+
+def test_report_is_rebuilt_from_the_json_files_present(tmp_path, capsys):
+    """`experiment report`: experiments run one by one (or a stopped `all`) get their report;
+    absent ones are 'not run', an unreadable JSON is reported as such, commits are listed."""
+    results = good_results()
+    for name in ("rest", "forced-duction", "saccade"):
+        (tmp_path / f"{name}.json").write_text(json.dumps(dict(results[name], git_commit="c1")))
+    (tmp_path / "pretension-sweep.json").write_text("{not json")
+    _write_pngs(tmp_path, ["forced-duction", "saccade"])
+    assert cli.main(["experiment", "report", "--model", "paper", "--parameter-set", "seed",
+                     "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "| [fat-deformation](#fat-deformation) | not run |" in text
+    assert "pretension-sweep.json is unreadable" in text and "![saccade](saccade.png)" in text
+    assert "git commit: c1" in text and "experiment report --out" in text
+    assert "4/6 experiments found" in capsys.readouterr().out
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(SystemExit, match="no experiment JSON"):
+        cli.main(["experiment", "report", "--out", str(empty)])
+    with pytest.raises(SystemExit, match="is not a directory"):
+        cli.main(["experiment", "report", "--out", str(tmp_path / "missing")])

@@ -22,6 +22,7 @@ References (physics.md section 5, docs/validation.md):
   250-350 deg/s at 5 deg, 350-500 deg/s at 14-15 deg, 450-650 deg/s at 30 deg, interpolated
   linearly in amplitude between them (PEAK_VELOCITY_BANDS).
 """
+import json
 import os
 import subprocess
 
@@ -383,6 +384,15 @@ def render(out_dir, results_by_name, meta):
           "* numerics (gaze at two time steps and two meshes): not part of `experiment all`; run the saccade "
           "with `--dt` and `--model paper`.", ""]
     return "\n".join(L)
+
+
+def stamp(json_path, commit):
+    """Record in an experiment's JSON the git commit of the code that produced it."""
+    with open(json_path) as f:
+        data = json.load(f)
+    data["git_commit"] = commit
+    with open(json_path, "w") as f:
+        json.dump(data, f, indent=1)
 
 
 def write_report(out_dir, results_by_name, meta):
