@@ -134,16 +134,22 @@ def _experiment(args):
     if args.name == "report":
         return _experiment_report(args)
     commit = getattr(args, "git_commit", None) or report.git_commit()
-    if args.name == "main-sequence":
-        code = _experiment_main_sequence(args)
-    elif args.name == "saccade":
-        code = _experiment_saccade(args)
-    elif args.name in ("fat-deformation", "fat-modulus-sweep", "pretension-sweep"):
-        code = _experiment_sweep(args)
-    else:
-        code = _experiment_static(args)
+    run = {"main-sequence": _experiment_main_sequence, "saccade": _experiment_saccade,
+           "fat-deformation": _experiment_sweep, "fat-modulus-sweep": _experiment_sweep,
+           "pretension-sweep": _experiment_sweep}.get(args.name, _experiment_static)
+    path = os.path.join(args.out, f"{args.name}.json")
+    try:
+        code = run(args)
+    except SystemExit as e:
+        # a failed run leaves NAME.json saying why (the report shows it as failed, not as
+        # "not run"), unless the output directory itself is the problem
+        if isinstance(e.code, str) and os.path.isdir(args.out):
+            with open(path, "w") as f:
+                json.dump({"error": e.code, "model": args.model, "parameter_set": args.parameter_set,
+                           "git_commit": commit}, f, indent=1)
+        raise
     if not code:
-        report.stamp(os.path.join(args.out, f"{args.name}.json"), commit)
+        report.stamp(path, commit)
     return code
 
 

@@ -350,3 +350,21 @@ def test_report_is_rebuilt_from_the_json_files_present(tmp_path, capsys):
         cli.main(["experiment", "report", "--out", str(empty)])
     with pytest.raises(SystemExit, match="is not a directory"):
         cli.main(["experiment", "report", "--out", str(tmp_path / "missing")])
+
+
+def test_a_failed_single_experiment_leaves_its_reason(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "git_commit", lambda path=None: "cccc")
+
+    def failing(args):
+        raise SystemExit("eye-orbit experiment saccade: residual is not finite (an element inverted?)")
+
+    monkeypatch.setattr(cli, "_experiment_saccade", failing)
+    args = cli.build_parser().parse_args(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed",
+                                          "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="element inverted"):
+        cli._experiment(args)
+    data = json.loads((tmp_path / "saccade.json").read_text())
+    assert "element inverted" in data["error"] and data["git_commit"] == "cccc" and data["model"] == "paper"
+    assert cli.main(["experiment", "report", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "| [saccade](#saccade) | **failed** |" in text and "element inverted" in text
