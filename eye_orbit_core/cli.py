@@ -200,6 +200,23 @@ def _experiment_static(args):
     return 0
 
 
+def _load_profile(args):
+    """--profile: the ActivationProfile in a saccade.json (key "profile") or a profile's JSON; None
+    without the option."""
+    if not getattr(args, "profile", None):
+        return None
+    from .saccade import ActivationProfile
+    try:
+        with open(args.profile) as f:
+            data = json.load(f)
+        prof = ActivationProfile.from_dict(data.get("profile", data))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise SystemExit(f"eye-orbit experiment {args.name}: --profile {args.profile}: not an activation profile "
+                         f"({type(e).__name__}: {e})")
+    prof.info["source"] = os.path.abspath(args.profile)
+    return prof
+
+
 def _experiment_saccade(args):
     import os
     import numpy as np
@@ -209,6 +226,7 @@ def _experiment_saccade(args):
     from .simulation import Simulation
     if not 0 < args.amplitude <= 40:
         raise SystemExit(f"eye-orbit experiment saccade: --amplitude must be in (0, 40] deg, got {args.amplitude}")
+    profile = _load_profile(args)
     try:
         sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
                          progress=_status("resting equilibrium, static solve"))
@@ -219,7 +237,8 @@ def _experiment_saccade(args):
           f"dt {sim.dt * 1e3:g} ms", flush=True)
     from .integrators import ConvergenceError
     try:
-        result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10))
+        result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10),
+                                     profile=profile)
     except (OutOfRange, ConvergenceError) as e:
         raise SystemExit(f"eye-orbit experiment saccade: {e}")
     base = os.path.join(args.out, "saccade")
@@ -263,7 +282,7 @@ def _experiment_sweep(args):
         elif args.name == "fat-modulus-sweep":
             from .experiments import fat_modulus_sweep
             result, runs = fat_modulus_sweep.run(args.model, args.parameter_set, args.amplitude, args.direction,
-                                                 progress=_status("case"))
+                                                 progress=_status("case"), profile=_load_profile(args))
             rows = [{k: v for k, v in c.items() if not isinstance(v, (dict, list))} for c in result["cases"]]
             for c in result["cases"]:
                 print(f"  E {c['intraconal_E_Pa']:.0f} Pa: gaze difference {c['gaze_difference_max_rad']:.2e} rad, "
@@ -273,7 +292,7 @@ def _experiment_sweep(args):
         else:
             from .experiments import pretension_sweep
             result, series = pretension_sweep.run(args.model, args.parameter_set, args.amplitude, args.direction,
-                                                  progress=_status("case"))
+                                                  progress=_status("case"), profile=_load_profile(args))
             rows = result["cases"]
             for c in rows:
                 print(f"  SR/IR {c['vertical_pretension_N'] * 1e3:.0f} mN: horizontal "
@@ -667,6 +686,9 @@ def build_parser():
     ex.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
     ex.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
     ex.add_argument("--out", required=True, help="output directory")
+    ex.add_argument("--profile", default=None,
+                    help="saccade, fat-modulus-sweep, pretension-sweep: run this activation profile (a saccade.json "
+                         "that `experiment saccade` wrote, or a profile's JSON) instead of planning one")
     ex.set_defaults(func=_experiment)
     fp = sub.add_parser("fit-passive", help="fit the passive muscle law to length-tension data")
     fp.add_argument("data", help="CSV with columns stretch, force_N")

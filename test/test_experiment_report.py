@@ -368,3 +368,25 @@ def test_a_failed_single_experiment_leaves_its_reason(tmp_path, monkeypatch):
     assert cli.main(["experiment", "report", "--out", str(tmp_path)]) == 0
     text = (tmp_path / "report.md").read_text()
     assert "| [saccade](#saccade) | **failed** |" in text and "element inverted" in text
+
+
+def test_profile_option_reads_a_saccade_json_exactly(tmp_path):
+    """--profile: a planned profile read back from the saccade.json that holds it is the same
+    profile (floats survive JSON), so a sweep run apart from `experiment all` repeats its input."""
+    from eye_orbit_core.saccade import ActivationProfile, PulseStep
+    prof = ActivationProfile({"MR": PulseStep(0.0762178015656, 0.005, 0.6530545974794612, 0.036, 0.16, 0.04),
+                              "LR": PulseStep(0.1025, 0.005, 0.0, 0.036, 0.05, 0.04)},
+                             {"kind": "pulse_step", "search": {"trials": [[0.031, -0.19]]}})
+    path = tmp_path / "saccade.json"
+    path.write_text(json.dumps(dict(_saccade(), profile=prof.to_dict())))
+    args = cli.build_parser().parse_args(["experiment", "pretension-sweep", "--profile", str(path), "--out", "D"])
+    got = cli._load_profile(args)
+    assert got.segments == prof.segments and got.info["source"] == str(path)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"profile": {"segments": {"MR": {"kind": "spline"}}}}))
+    args.profile = str(bad)
+    with pytest.raises(SystemExit, match="not an activation profile"):
+        cli._load_profile(args)
+    args.profile = str(tmp_path / "missing.json")
+    with pytest.raises(SystemExit, match="missing.json: not an activation profile"):
+        cli._load_profile(args)

@@ -21,12 +21,13 @@ MODULI_PA = (200.0, 300.0, 400.0)
 
 
 def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, direction=None, progress=None,
-        moduli=MODULI_PA, baseline=300.0):
+        moduli=MODULI_PA, baseline=300.0, profile=None):
+    """profile: the activation profile every case runs (default: the baseline case's own)."""
     from .. import config as config_mod
     t0 = time.perf_counter()
     base_cfg = config_mod.load(parameter_set)
     order = [baseline] + [E for E in moduli if E != baseline]
-    profile, runs = None, {}
+    runs = {}
     for i, E in enumerate(order):
         cfg = copy.deepcopy(base_cfg)
         cfg["fat"]["intraconal"]["E"] = float(E)

@@ -20,11 +20,12 @@ VERTICAL = ("SR", "IR")
 
 
 def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, direction=None, progress=None,
-        cases=CASES_N):
+        cases=CASES_N, profile=None):
+    """profile: the horizontal muscles' activation profile (default: the first case's own)."""
     from .. import config as config_mod
     t0 = time.perf_counter()
     base_cfg = config_mod.load(parameter_set)
-    out, series_by_case, profile = [], {}, None
+    out, series_by_case = [], {}
     for i, tension in enumerate(cases):
         cfg = copy.deepcopy(base_cfg)
         for m in VERTICAL:
