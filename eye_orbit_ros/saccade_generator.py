@@ -18,6 +18,7 @@ import sys
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock
@@ -168,7 +169,9 @@ def main(argv=None):
             rclpy.spin_once(node, timeout_sec=0.1)
         if node.done:
             node.get_logger().info("sequence finished")
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
+        # SIGINT lands either as KeyboardInterrupt or, when rclpy's own handler shuts the
+        # context down first, as ExternalShutdownException from spin_once: both are a stop
         pass
     except ValueError as e:
         print(f"saccade_generator: {e}", file=sys.stderr)
