@@ -449,7 +449,6 @@ def _experiment_all(args):
 def _experiment_report(args):
     """`experiment report`: DIR/report.md from the experiments' JSON files already in DIR (run
     one by one, or an `experiment all` that was stopped); absent ones are "not run"."""
-    import os
     from .experiments import report
     if not os.path.isdir(args.out):
         raise SystemExit(f"eye-orbit experiment report: {args.out} is not a directory")
@@ -468,8 +467,7 @@ def _experiment_report(args):
     if not results:
         raise SystemExit(f"eye-orbit experiment report: no experiment JSON in {args.out} "
                          f"(expected {', '.join(n + '.json' for n in report.EXPERIMENTS)})")
-    first = next(r for r in results.values() if "error" not in r) if any("error" not in r for r in
-                                                                           results.values()) else {}
+    first = next((r for r in results.values() if "error" not in r), {})
     meta = {"model": first.get("model", args.model), "parameter_set": first.get("parameter_set", args.parameter_set),
             "git_commit": ", ".join(sorted(commits)),
             "command": " ; ".join(f".venv/bin/eye-orbit experiment {n} --model {args.model} --parameter-set "
