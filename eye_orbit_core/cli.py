@@ -437,9 +437,7 @@ def _experiment_all(args):
             "direction": args.direction, "dt_ms": args.dt, "git_commit": commit,
             "command": _experiment_all_command(args)}
     path = report.write_report(args.out, results, meta)
-    rows = report.targets(results)
-    met = sum(r["met"] is True for r in rows if r["applies"])
-    judged = sum(r["met"] is not None for r in rows if r["applies"])
+    met, judged = report.met_count(results)
     print(f"eye-orbit experiment all: {len(names) - len(failed)}/{len(names)} experiments ran"
           + (f" (failed: {', '.join(failed)})" if failed else "") + f", {met}/{judged} targets met; "
           f"wrote {path} (total {time.perf_counter() - t0:.0f} s)", flush=True)
@@ -474,9 +472,7 @@ def _experiment_report(args):
                                   f"{args.parameter_set} --out {args.out}" for n in results)
             + f" ; .venv/bin/eye-orbit experiment report --out {args.out}"}
     path = report.write_report(args.out, results, meta)
-    rows = report.targets(results)
-    met = sum(r["met"] is True for r in rows if r["applies"])
-    judged = sum(r["met"] is not None for r in rows if r["applies"])
+    met, judged = report.met_count(results)
     print(f"eye-orbit experiment report: {len(results)}/{len(report.EXPERIMENTS)} experiments found, "
           f"{met}/{judged} targets met; wrote {path}")
     return 0

@@ -386,6 +386,12 @@ def render(out_dir, results_by_name, meta):
     return "\n".join(L)
 
 
+def met_count(results_by_name):
+    """(targets met, targets judged) among those that apply, for a summary line."""
+    rows = [r for r in targets(results_by_name) if r["applies"]]
+    return sum(r["met"] is True for r in rows), sum(r["met"] is not None for r in rows)
+
+
 def stamp(json_path, commit):
     """Record in an experiment's JSON the git commit of the code that produced it."""
     with open(json_path) as f:
