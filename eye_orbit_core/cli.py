@@ -221,7 +221,7 @@ def _experiment_saccade(args):
     import os
     import numpy as np
     from .config import ConfigError
-    from .experiments import saccade
+    from .experiments import MAX_CUTS, saccade
     from .saccade import OutOfRange
     from .simulation import Simulation
     if not 0 < args.amplitude <= 40:
@@ -229,7 +229,7 @@ def _experiment_saccade(args):
     profile = _load_profile(args)
     try:
         sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
-                         progress=_status("resting equilibrium, static solve"))
+                         progress=_status("resting equilibrium, static solve"), max_cuts=MAX_CUTS)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise SystemExit(f"eye-orbit experiment saccade: {e}")
     os.makedirs(args.out, exist_ok=True)
@@ -317,11 +317,11 @@ def _experiment_main_sequence(args):
     import csv
     import os
     from .config import ConfigError
-    from .experiments import main_sequence
+    from .experiments import MAX_CUTS, main_sequence
     from .simulation import Simulation
     try:
         sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
-                         progress=_status("resting equilibrium, static solve"))
+                         progress=_status("resting equilibrium, static solve"), max_cuts=MAX_CUTS)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise SystemExit(f"eye-orbit experiment main-sequence: {e}")
     if sim.cfg["parameter_set"] == "seed":

@@ -85,7 +85,7 @@ class Simulation:
     MAX_TURN_PER_STEP = 0.2  # rad: 11 deg in one step, 11,000 deg/s at dt = 1 ms
 
     def __init__(self, model="coarse", parameter_set="calibrated", eye="left", dt=None, rho_inf=None,
-                 use_cache=True, progress=None, newton=None):
+                 use_cache=True, progress=None, newton=None, max_cuts=4):
         if eye not in ("left", "right"):
             raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
         spec = model_spec(model)
@@ -111,6 +111,9 @@ class Simulation:
         # half: the tangents of bursting muscles are indefinite and factored shifted, whose
         # fresh factorizations converge linearly anyway (a 14 deg pulse and slide on the coarse
         # mesh: 242 factorizations in 120 steps instead of 557 at 0.25, 27 % less wall time)
+        # a step whose Newton solve fails is halved, at most max_cuts times in a row (4: 1/16 of
+        # dt, what a real-time node can afford; offline experiments allow more, experiments.MAX_CUTS)
+        self.max_cuts = int(max_cuts)
         self._newton = newton or NewtonSettings(reuse_tangent=True, reuse_ratio=0.5, rtol=1e-7,
                                                 shift_indefinite=True, max_iterations=40)
         self.reset()
@@ -158,7 +161,8 @@ class Simulation:
     def reset(self):
         """Back to the resting equilibrium, holding the resting activations, at t = 0, with a
         fresh integrator (no factorization kept), so a reset run repeats a fresh one exactly."""
-        self.integrator = GeneralizedAlpha(self.model.problem, self.rho_inf, self._newton)
+        self.integrator = GeneralizedAlpha(self.model.problem, self.rho_inf, self._newton,
+                                           max_cuts=self.max_cuts)
         self.state = self._rest_state.copy()
         self.state.t = 0.0
         self.state.v[:] = 0.0

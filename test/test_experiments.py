@@ -108,3 +108,28 @@ def test_pretension_sweep_vertical_grows_horizontal_unchanged():
     assert summary["vertical_displacement_grows"]
     assert abs(hi["vertical_displacement_deg"]) > abs(lo["vertical_displacement_deg"]) + 0.05
     assert abs(summary["horizontal_change_deg"]) < 0.1
+
+
+def test_offline_experiments_may_cut_a_step_deeper_than_the_node(monkeypatch):
+    """The node stops halving a failing step at dt/16; experiments go on to dt/256 (the seed
+    ramp on the paper mesh needs it), and so do the sweeps' own simulations, also after reset."""
+    from eye_orbit_core.experiments import MAX_CUTS, fat_modulus_sweep
+    assert Simulation("coarse", "calibrated").integrator.max_cuts == 4
+    sim = Simulation("coarse", "calibrated", max_cuts=MAX_CUTS)
+    sim.reset()
+    assert sim.integrator.max_cuts == MAX_CUTS == 8
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake(model, cfg, **kw):
+        seen.append(kw.get("max_cuts"))
+        raise Stop
+
+    for module in (fat_modulus_sweep, pretension_sweep):
+        monkeypatch.setattr(module, "Simulation", fake)
+        with pytest.raises(Stop):
+            module.run("coarse", "seed")
+    assert seen == [MAX_CUTS, MAX_CUTS]

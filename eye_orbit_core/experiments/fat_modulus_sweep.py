@@ -15,6 +15,7 @@ import numpy as np
 from .. import movements
 from ..simulation import Simulation
 from . import fat_deformation
+from . import MAX_CUTS
 from . import saccade as saccade_exp
 
 MODULI_PA = (200.0, 300.0, 400.0)
@@ -31,7 +32,7 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
     for i, E in enumerate(order):
         cfg = copy.deepcopy(base_cfg)
         cfg["fat"]["intraconal"]["E"] = float(E)
-        sim = Simulation(model, cfg)
+        sim = Simulation(model, cfg, max_cuts=MAX_CUTS)
         if profile is None:
             profile = saccade_exp.profile_for(sim, amplitude_deg, direction)
         res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=profile)

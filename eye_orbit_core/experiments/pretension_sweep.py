@@ -13,6 +13,7 @@ import numpy as np
 
 from ..saccade import ActivationProfile, PulseStep
 from ..simulation import Simulation
+from . import MAX_CUTS
 from . import saccade as saccade_exp
 
 CASES_N = (0.080, 0.100)
@@ -30,7 +31,7 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
         cfg = copy.deepcopy(base_cfg)
         for m in VERTICAL:
             cfg["muscle"]["pretension"][m] = tension
-        sim = Simulation(model, cfg)
+        sim = Simulation(model, cfg, max_cuts=MAX_CUTS)
         if profile is None:
             profile = saccade_exp.profile_for(sim, amplitude_deg, direction)
         # the horizontal muscles' profile, this case's own resting vertical activations
