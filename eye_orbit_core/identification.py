@@ -221,17 +221,6 @@ def parse_initial(text, muscles):
 
 
 # ---------------------------------------------------------------------------- forward model
-class _RestSettable(Simulation):
-    """A Simulation whose resting equilibrium is replaced from outside: one FE model serves
-    every candidate pretension (the pretension enters the model only through the rest). Its
-    cfg's pretensions follow the last rest solved; model_hash stays the parameter set's."""
-
-    def use_rest(self, activations, state):
-        self.rest_activations = dict(activations)
-        self._rest_state = state.copy()
-        self.reset()
-
-
 @dataclass
 class _Rest:
     pretension: np.ndarray   # N, in model.muscles order
@@ -253,7 +242,9 @@ class PretensionModel:
         cfg = copy.deepcopy(cfg)
         self.nominal = dict(cfg["muscle"]["pretension"])
         # the parameter set's own rest (rest.run or its disk cache): the first warm start
-        self.sim = _RestSettable(model, cfg, eye=eye, dt=dt, progress=rest_progress)
+        # one FE model serves every candidate: the pretension enters only through the rest, which
+        # simulate() swaps in with Simulation.use_rest
+        self.sim = Simulation(model, cfg, eye=eye, dt=dt, progress=rest_progress)
         self.model = self.sim.model
         self.muscles = list(self.model.muscles)
         self.progress = progress

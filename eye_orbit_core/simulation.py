@@ -173,6 +173,16 @@ class Simulation:
         self._lengths = self.model.muscle_lengths(self.state)
         self._length_rates = {k: 0.0 for k in self.muscles}
 
+    def use_rest(self, activations, state):
+        """Replace the resting equilibrium (one solved outside, e.g. for other pretensions) and
+        reset to it. model_hash and cfg stay those the simulation was built with."""
+        missing = set(self.muscles) - set(activations)
+        if missing:
+            raise KeyError(f"resting activations missing for {sorted(missing)}")
+        self.rest_activations = {m: float(activations[m]) for m in self.muscles}
+        self._rest_state = state.copy()
+        self.reset()
+
     @property
     def t(self):
         return self.state.t
