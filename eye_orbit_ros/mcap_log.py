@@ -170,6 +170,7 @@ class Recorder:
         self._lock = threading.Lock()
         self._owner: int | None = None  # thread id holding the lock (for signal handlers)
         self._pending_signal: int | None = None
+        self._closed_by_signal = 0  # the signal that closed the bag, if one did
         self._prev_handlers: dict[int, Any] = {}
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, type)
@@ -215,6 +216,7 @@ class Recorder:
         if sig is not None and threading.current_thread() is threading.main_thread():
             self._pending_signal = None
             self.close()
+            self._closed_by_signal = sig
             self._chain_signal(sig)
 
     def _add_topic_locked(self, topic: str, type_name: str, qos: QosProfile | None) -> int:
@@ -349,6 +351,12 @@ class Recorder:
 
     def _check_open(self) -> None:
         if self._closed:
+            if self._closed_by_signal:
+                # the signal closed the bag, but what its previous handler raised was lost: a
+                # signal that lands while Python runs a finalizer (__del__, a weakref callback)
+                # has its exception printed and dropped there. Deliver it again, here, once.
+                sig, self._closed_by_signal = self._closed_by_signal, 0
+                self._chain_signal(sig)
             raise RuntimeError(f"recorder for {self.path} is closed")
 
     def __enter__(self) -> "Recorder":
@@ -392,6 +400,7 @@ class Recorder:
             self._close_locked()
         finally:
             self._lock.release()
+        self._closed_by_signal = signum
         self._chain_signal(signum)
 
     def _chain_signal(self, signum: int) -> None:

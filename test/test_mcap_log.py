@@ -433,3 +433,48 @@ def test_signal_during_record_is_deferred(tmp_path):
         assert not b.truncated and len(b.topics["/clock"]) == 1
     finally:
         signal.signal(signal.SIGUSR1, old)
+
+
+class _Interrupted(Exception):
+    pass
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_signal_whose_exception_was_lost_is_repeated_by_the_next_record(tmp_path):
+    """A signal that lands while Python runs a finalizer (__del__, a weakref callback) closes the
+    bag, but the exception the previous handler raises there (KeyboardInterrupt for SIGINT) is
+    printed and dropped by Python. The program's next record() then delivers the signal again
+    instead of failing with "recorder is closed" (the cause of a rare failure of
+    test_signal_leaves_complete_bag[2] under load)."""
+    calls = []
+
+    def previous(s, f):
+        calls.append(s)
+        raise _Interrupted
+
+    old = signal.signal(signal.SIGUSR1, previous)
+    try:
+        rec = Recorder(tmp_path / "lost.mcap")
+        rec.install_signal_handlers(signals=(signal.SIGUSR1,))
+        rec.record("/clock", Clock(), 1)
+
+        class Finalized:
+            def __del__(self):
+                os.kill(os.getpid(), signal.SIGUSR1)
+                for _ in range(1000):  # the handler runs between these bytecodes
+                    pass
+
+        obj = Finalized()
+        del obj
+        assert rec.closed and calls == [signal.SIGUSR1]  # closed; the exception was swallowed
+        with pytest.raises(_Interrupted):
+            rec.record("/clock", Clock(), 2)
+        assert calls == [signal.SIGUSR1, signal.SIGUSR1]
+        b = read_bag(rec.path)
+        assert not b.truncated and len(b.topics["/clock"]) == 1
+        with pytest.raises(RuntimeError, match="closed"):  # repeated once, then the plain error
+            rec.record("/clock", Clock(), 3)
+        assert len(calls) == 2
+        rec.close()  # still safe
+    finally:
+        signal.signal(signal.SIGUSR1, old)
