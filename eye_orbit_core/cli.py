@@ -148,7 +148,7 @@ def _experiment(args):
                 json.dump({"error": e.code, "model": args.model, "parameter_set": args.parameter_set,
                            "git_commit": commit}, f, indent=1)
         raise
-    if not code:
+    if code in (0, STOPPED_EARLY):
         report.stamp(path, commit)
     return code
 
@@ -255,7 +255,7 @@ def _experiment_saccade(args):
     print("  peak tensions (N): " + ", ".join(f"{k} {v:.3f}" for k, v in result["peak_force_N"].items()))
     print(f"  final gaze (deg): {', '.join(f'{v:.2f}' for v in result['final_gaze_deg'])}")
     print(f"  wrote {base}.json, .csv, .png")
-    return 0
+    return _stopped_early(args.name, [result])
 
 
 def _experiment_sweep(args):
@@ -309,7 +309,20 @@ def _experiment_sweep(args):
         w.writeheader()
         w.writerows(rows)
     print(f"  wrote {base}.json, .csv" + ("" if args.name == "fat-deformation" else ", .png"))
-    return 0
+    return _stopped_early(args.name, result.get("cases", []))
+
+
+STOPPED_EARLY = 3  # exit status: the results were written, but a dynamic run stopped early
+
+
+def _stopped_early(name, runs):
+    """Exit status of an experiment whose runs are `runs` (dicts with "stopped"): 0, or
+    STOPPED_EARLY after saying which run stopped, when and why."""
+    stops = [r["stopped"] for r in runs if r.get("stopped")]
+    for st in stops:
+        print(f"eye-orbit experiment {name}: STOPPED EARLY at t = {st['t_s'] * 1e3:.1f} ms ({st['reason']}); "
+              f"the results are of the part that ran", flush=True)
+    return STOPPED_EARLY if stops else 0
 
 
 def _experiment_main_sequence(args):
@@ -404,7 +417,7 @@ def _experiment_all(args):
     os.makedirs(args.out, exist_ok=True)
     names = report.EXPERIMENTS
     commit = report.git_commit()  # the code that runs: the tree may change during the run
-    results, failed, t0 = {}, [], time.perf_counter()
+    results, failed, stopped, t0 = {}, [], [], time.perf_counter()
     for i, name in enumerate(names, 1):
         for f in report.OUTPUTS[name]["data"] + report.OUTPUTS[name]["plots"]:
             with contextlib.suppress(FileNotFoundError):  # an earlier run's files must not stand in for this one's
@@ -417,11 +430,13 @@ def _experiment_all(args):
         t1 = time.perf_counter()
         try:
             code = _experiment(sub)
-            if code:
+            if code not in (0, STOPPED_EARLY):
                 raise SystemExit(f"eye-orbit experiment {name}: exit status {code}")
             with open(os.path.join(args.out, f"{name}.json")) as f:
                 results[name] = json.load(f)
-            outcome = "done"
+            outcome = "done" if code == 0 else "stopped early (results of the part that ran)"
+            if code:
+                stopped.append(name)
         except (SystemExit, Exception) as e:  # SystemExit, ConvergenceError, OutOfRange, ...
             if isinstance(e, SystemExit):
                 msg = e.code if isinstance(e.code, str) else f"eye-orbit experiment {name}: exit status {e.code}"
@@ -439,9 +454,10 @@ def _experiment_all(args):
     path = report.write_report(args.out, results, meta)
     met, judged = report.met_count(results)
     print(f"eye-orbit experiment all: {len(names) - len(failed)}/{len(names)} experiments ran"
-          + (f" (failed: {', '.join(failed)})" if failed else "") + f", {met}/{judged} targets met; "
+          + (f" (failed: {', '.join(failed)})" if failed else "")
+          + (f" (stopped early: {', '.join(stopped)})" if stopped else "") + f", {met}/{judged} targets met; "
           f"wrote {path} (total {time.perf_counter() - t0:.0f} s)", flush=True)
-    return 1 if failed else 0
+    return 1 if failed or stopped else 0
 
 
 def _experiment_report(args):

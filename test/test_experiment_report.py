@@ -390,3 +390,72 @@ def test_profile_option_reads_a_saccade_json_exactly(tmp_path):
     args.profile = str(tmp_path / "missing.json")
     with pytest.raises(SystemExit, match="missing.json: not an activation profile"):
         cli._load_profile(args)
+
+
+def test_a_run_that_stops_early_is_reported_as_such(tmp_path, monkeypatch, capsys):
+    """A saccade whose step cannot be solved keeps what ran: its JSON is written with
+    "complete": false and where it stopped, the command exits with STOPPED_EARLY (not 0, not
+    a failure record), and the report adds a target row that is not met."""
+    stopped = {"t_s": 0.041, "reason": "residual is not finite (an element inverted?)"}
+    res = dict(_saccade(kind="paper_ramp"), complete=False, stopped=stopped, t_end_s=0.041)
+    assert report.targets({"saccade": dict(res, complete=True, stopped=None)})[-1]["target"] != \
+        "the run reaches its planned end"
+    row = report.targets({"saccade": res})[-1]
+    assert row["target"] == "the run reaches its planned end" and row["met"] is False
+    assert "41.0 ms" in row["result"] and "element inverted" in row["result"]
+    assert capsys.readouterr().out == ""
+    assert cli._stopped_early("saccade", [res]) == cli.STOPPED_EARLY
+    assert "STOPPED EARLY at t = 41.0 ms" in capsys.readouterr().out
+    assert cli._stopped_early("saccade", [dict(res, stopped=None)]) == 0
+
+    # the dispatcher stamps the partial JSON instead of replacing it with a failure record
+    monkeypatch.setattr(report, "git_commit", lambda path=None: "dddd")
+
+    def partial(args):
+        (tmp_path / "saccade.json").write_text(json.dumps(res))
+        return cli._stopped_early("saccade", [res])
+
+    monkeypatch.setattr(cli, "_experiment_saccade", partial)
+    args = cli.build_parser().parse_args(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed",
+                                          "--out", str(tmp_path)])
+    assert cli._experiment(args) == cli.STOPPED_EARLY
+    data = json.loads((tmp_path / "saccade.json").read_text())
+    assert data["complete"] is False and data["git_commit"] == "dddd" and "error" not in data
+
+
+def test_a_sweep_compares_its_cases_where_all_of_them_ran(monkeypatch):
+    """When one case of the pretension sweep stops early, the later cases run only that far
+    (`until`), and both are compared at the same time."""
+    import numpy as np
+    from eye_orbit_core.experiments import pretension_sweep
+    from eye_orbit_core.saccade import ActivationProfile, PulseStep
+
+    class FakeSim:
+        def __init__(self, model, cfg, **kw):
+            self.tension = cfg["muscle"]["pretension"]["SR"]
+            self.rest_activations = {m: 0.1 for m in ("LR", "MR", "SR", "IR")}
+
+    calls = []
+
+    def fake_run(sim, amplitude, direction, profile=None, until=None):
+        calls.append(until)
+        n = 41 if sim.tension < 0.09 else 61  # the first case stops at 40 ms
+        n = n if until is None else min(n, int(round(until * 1e3)) + 1)
+        t = np.arange(n) * 1e-3
+        fick = np.column_stack([-t * 100 * (1 + sim.tension), -t * sim.tension, 0 * t])
+        stop = {"t_s": 0.040, "reason": "residual is not finite"} if sim.tension < 0.09 else None
+        res = {"amplitude_deg": 1.0, "peak_velocity_deg_s": 1.0, "duration_ms": 1.0, "complete": stop is None,
+               "stopped": stop, "t_end_s": float(t[-1])}
+        return res, {"t": t, "fick": fick}
+
+    monkeypatch.setattr(pretension_sweep, "Simulation", FakeSim)
+    monkeypatch.setattr(pretension_sweep.saccade_exp, "run", fake_run)
+    prof = ActivationProfile({"MR": PulseStep(0.1)}, {"kind": "paper_ramp"})
+    summary, _ = pretension_sweep.run("coarse", "seed", profile=prof)
+    assert calls == [None, 0.040]
+    lo, hi = summary["cases"]
+    assert lo["compared_at_s"] == hi["compared_at_s"] == pytest.approx(0.040)
+    assert hi["vertical_displacement_deg"] == pytest.approx(np.degrees(-0.040 * 0.1))
+    assert summary["complete"] is False
+    row = report.targets({"pretension-sweep": summary})[-1]
+    assert row["met"] is False and "40.0 ms" in row["result"]

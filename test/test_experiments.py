@@ -133,3 +133,26 @@ def test_offline_experiments_may_cut_a_step_deeper_than_the_node(monkeypatch):
         with pytest.raises(Stop):
             module.run("coarse", "seed")
     assert seen == [MAX_CUTS, MAX_CUTS]
+
+
+def test_a_saccade_that_cannot_go_on_keeps_what_ran(monkeypatch):
+    """saccade.run on a real simulation whose 13th step fails: the series ends at 12 ms, the
+    result says where and why it stopped, and the numbers are of those 12 steps."""
+    from eye_orbit_core.integrators import ConvergenceError
+    sim = Simulation("coarse", "seed")
+    step = sim.step
+
+    def failing(h=None):
+        if sim.t >= 0.012 - 1e-9:
+            raise ConvergenceError("residual is not finite (an element inverted?)")
+        return step(h)
+
+    monkeypatch.setattr(sim, "step", failing)
+    res, series = saccade_exp.run(sim)
+    assert res["complete"] is False and res["steps"] == 12 and len(series["t"]) == 13
+    assert res["stopped"]["t_s"] == pytest.approx(0.012) and "inverted" in res["stopped"]["reason"]
+    assert res["t_end_s"] == pytest.approx(0.012)
+    assert res["amplitude_deg"] > 0.5  # the ramp started at 5 ms: the eye has begun to turn
+    full, _ = saccade_exp.run(sim, until=0.012)  # the same 12 steps, run to a chosen end instead
+    assert full["complete"] is True and full["stopped"] is None
+    assert full["final_gaze_deg"] == res["final_gaze_deg"]

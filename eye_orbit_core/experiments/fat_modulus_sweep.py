@@ -28,14 +28,17 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
     t0 = time.perf_counter()
     base_cfg = config_mod.load(parameter_set)
     order = [baseline] + [E for E in moduli if E != baseline]
-    runs = {}
+    runs, until = {}, None
     for i, E in enumerate(order):
         cfg = copy.deepcopy(base_cfg)
         cfg["fat"]["intraconal"]["E"] = float(E)
         sim = Simulation(model, cfg, max_cuts=MAX_CUTS)
         if profile is None:
             profile = saccade_exp.profile_for(sim, amplitude_deg, direction)
-        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=profile)
+        # a case that stopped early (saccade.run) sets how far the later ones need to run
+        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=profile, until=until)
+        if res["stopped"]:
+            until = res["t_end_s"] if until is None else min(until, res["t_end_s"])
         pts = fat_deformation.fat_points(sim)
         rot = {band: fat_deformation.rotation_angles(sim, sim.state, nodes)[0] for band, (nodes, _) in pts.items()}
         runs[E] = {"result": res, "series": series, "fat_rotation_rad": rot}
@@ -47,14 +50,19 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
         r = runs[E]
         n = min(len(r["series"]["t"]), len(ref["series"]["t"]))
         dgaze = movements.angle_between(r["series"]["line_of_sight"][:n], ref["series"]["line_of_sight"][:n])
+        # fat rotations are taken where each run ended: comparable only at the same time
+        same_end = r["result"]["t_end_s"] == ref["result"]["t_end_s"]
         cases.append({
+            "complete": r["result"]["complete"], "stopped": r["result"]["stopped"],
+            "t_end_s": r["result"]["t_end_s"], "compared_until_s": float(ref["series"]["t"][n - 1]),
             "intraconal_E_Pa": E,
             "amplitude_deg": r["result"]["amplitude_deg"],
             "peak_velocity_deg_s": r["result"]["peak_velocity_deg_s"],
             "final_gaze_deg": r["result"]["final_gaze_deg"],
             "gaze_difference_max_rad": float(dgaze.max()),
             "fat_rotation_rad": {b: float(np.mean(v)) for b, v in r["fat_rotation_rad"].items()},
-            "fat_rotation_difference_rad": {b: float(np.mean(v - ref["fat_rotation_rad"][b]))
+            "fat_rotation_difference_rad": {b: float(np.mean(v - ref["fat_rotation_rad"][b])) if same_end else None
                                             for b, v in r["fat_rotation_rad"].items()},
         })
-    return {"baseline_E_Pa": baseline, "cases": cases, "wall_time_s": time.perf_counter() - t0}, runs
+    return {"baseline_E_Pa": baseline, "cases": cases, "complete": all(c["complete"] for c in cases),
+            "wall_time_s": time.perf_counter() - t0}, runs

@@ -26,7 +26,7 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
     from .. import config as config_mod
     t0 = time.perf_counter()
     base_cfg = config_mod.load(parameter_set)
-    out, series_by_case = [], {}
+    out, series_by_case, until = [], {}, None
     for i, tension in enumerate(cases):
         cfg = copy.deepcopy(base_cfg)
         for m in VERTICAL:
@@ -39,23 +39,32 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
         for m in VERTICAL:
             segs[m] = PulseStep(sim.rest_activations[m])
         prof = ActivationProfile(segs, dict(profile.info, vertical_pretension_N=tension))
-        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=prof)
-        deg = np.degrees(series["fick"])
+        # a case that stopped early (saccade.run) sets how far the later ones need to run
+        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=prof, until=until)
+        if res["stopped"]:
+            until = res["t_end_s"] if until is None else min(until, res["t_end_s"])
         entry = {"vertical_pretension_N": tension, "rest_activations": sim.rest_activations,
-                 "horizontal_displacement_deg": float(deg[-1, 0] - deg[0, 0]),
-                 "vertical_displacement_deg": float(deg[-1, 1] - deg[0, 1]),
-                 "max_abs_vertical_deg": float(np.abs(deg[:, 1] - deg[0, 1]).max()),
                  "amplitude_deg": res["amplitude_deg"], "peak_velocity_deg_s": res["peak_velocity_deg_s"],
-                 "duration_ms": res["duration_ms"]}
+                 "duration_ms": res["duration_ms"], "complete": res["complete"], "stopped": res["stopped"],
+                 "t_end_s": res["t_end_s"]}
         out.append(entry)
         series_by_case[tension] = series
         if progress:
             progress(i + 1, len(cases))
+    # displacements at the same time in every case: the end, or where the earliest stopped run ended
+    n = min(len(s["t"]) for s in series_by_case.values())
+    for entry, series in zip(out, series_by_case.values()):
+        deg = np.degrees(series["fick"][:n])
+        entry.update({"horizontal_displacement_deg": float(deg[-1, 0] - deg[0, 0]),
+                      "vertical_displacement_deg": float(deg[-1, 1] - deg[0, 1]),
+                      "max_abs_vertical_deg": float(np.abs(deg[:, 1] - deg[0, 1]).max()),
+                      "compared_at_s": float(series["t"][n - 1])})
     lo, hi = out[0], out[-1]
     summary = {
         "cases": out,
         "vertical_displacement_grows": bool(abs(hi["vertical_displacement_deg"]) > abs(lo["vertical_displacement_deg"])),
         "horizontal_change_deg": float(hi["horizontal_displacement_deg"] - lo["horizontal_displacement_deg"]),
+        "complete": all(c["complete"] for c in out),
         "wall_time_s": time.perf_counter() - t0,
     }
     return summary, series_by_case

@@ -185,6 +185,11 @@ def _fat_modulus_sweep(r):
                          f"{g:.1e} rad", lo <= g <= hi,
                          note=f"largest line-of-sight difference to the {base:.0f} Pa case at equal times"))
         d = c["fat_rotation_difference_rad"]
+        if any(v is None for v in d.values()):
+            rows.append(_row("fat-modulus-sweep", f"E {E:.0f} Pa: fat rotations change more than the gaze",
+                             "not comparable", None, note="this case and the baseline ended at different "
+                             "times (a run stopped early), so their final fat rotations are not compared"))
+            continue
         rows.append(_row("fat-modulus-sweep", f"E {E:.0f} Pa: fat rotations change more than the gaze",
                          ", ".join(f"{band} mm {abs(v):.1e}" for band, v in d.items()) + f" rad vs gaze {g:.1e} rad",
                          all(abs(v) > g for v in d.values()),
@@ -237,7 +242,18 @@ def targets(results_by_name):
         except (KeyError, TypeError, ValueError, IndexError, ZeroDivisionError) as e:
             rows.append(_row(name, "results readable", f"{type(e).__name__}: {_one_line(e)}", None,
                              note="the JSON lacks what the targets need"))
+        if r.get("complete") is False:
+            rows.append(_row(name, "the run reaches its planned end", _stops(r), False,
+                             note="a step could not be solved; the results above are of the part that ran"))
     return rows
+
+
+def _stops(r):
+    """Where and why the dynamic runs of an experiment stopped early."""
+    runs = [r] if "stopped" in r else r.get("cases", [])
+    stops = [c["stopped"] for c in runs if c.get("stopped")]
+    return "; ".join(f"stopped at t = {s['t_s'] * 1e3:.1f} ms ({_one_line(s['reason'], 120)})" for s in stops) \
+        or "stopped early"
 
 
 # ---------------------------------------------------------------------- the report
@@ -302,7 +318,9 @@ def _details(name, r):
         for c in r["cases"]:
             out.append(f"| {c['intraconal_E_Pa']:.0f} | {c['amplitude_deg']:.2f} | {c['peak_velocity_deg_s']:.0f} | "
                        f"{c['gaze_difference_max_rad']:.2e} | " + " | ".join(
-                           f"{c['fat_rotation_rad'][b]:.5f} | {c['fat_rotation_difference_rad'][b]:.2e}"
+                           f"{c['fat_rotation_rad'][b]:.5f} | " + (
+                               "-" if c['fat_rotation_difference_rad'][b] is None
+                               else f"{c['fat_rotation_difference_rad'][b]:.2e}")
                            for b in bands) + " |")
     elif name == "pretension-sweep":
         out += ["| SR/IR pretension (mN) | horizontal (deg) | vertical (deg) | amplitude (deg) | "

@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from .. import movements
+from ..integrators import ConvergenceError
 from ..saccade import ActivationProfile, SaccadePlanner, paper_ramp
 
 SETTLE = 0.080  # s simulated after the profile stops changing
@@ -24,7 +25,8 @@ LEAD = 0.005    # s at rest before the saccade starts
 def simulate(sim, profile, t_end, progress=None):
     """Step `sim` from its current state to t_end under `profile`; returns the time series
     (every step): t, fick (N, 3) rad, line_of_sight (N, 3), tension {m: (N,)}, activation
-    {m: (N,)}, iterations, wall time."""
+    {m: (N,)}, iterations, wall time, and `stopped`: None, or {t_s, reason} when a step could
+    not be solved (the series then ends at the last solved step: what ran is kept)."""
     rec = {"t": [], "fick": [], "line_of_sight": [], "tension": {m: [] for m in sim.muscles},
            "activation": {m: [] for m in sim.muscles}, "iterations": []}
 
@@ -42,16 +44,22 @@ def simulate(sim, profile, t_end, progress=None):
     sim.set_activations(profile(sim.t))
     sample(0)
     n = int(round((t_end - sim.t) / sim.dt))
+    stopped = None
     for k in range(n):
         sim.set_activations(profile(sim.t))  # zero-order hold over the step, as the node does
-        r = sim.step()
+        try:
+            r = sim.step()
+        except ConvergenceError as e:
+            stopped = {"t_s": float(sim.t), "reason": str(e)}
+            break
         sample(r.iterations)
         if progress:
             progress(k + 1, n)
     out = {"t": np.array(rec["t"]), "fick": np.array(rec["fick"]), "line_of_sight": np.array(rec["line_of_sight"]),
            "tension": {m: np.array(v) for m, v in rec["tension"].items()},
            "activation": {m: np.array(v) for m, v in rec["activation"].items()},
-           "iterations": np.array(rec["iterations"]), "wall_time_s": time.perf_counter() - t0}
+           "iterations": np.array(rec["iterations"]), "wall_time_s": time.perf_counter() - t0,
+           "stopped": stopped}
     return out
 
 
@@ -82,15 +90,18 @@ def default_direction(eye):
     return "right" if eye == "left" else "left"
 
 
-def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, profile=None):
-    """Run one saccade from rest (with `profile`, or the one profile_for makes); returns
-    (result dict, time series)."""
+def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, profile=None, until=None):
+    """Run one saccade from rest (with `profile`, or the one profile_for makes) to `until` (s;
+    default: SETTLE after the profile ends); returns (result dict, time series). A run whose
+    step could not be solved is measured over the part that ran: "complete" is then false and
+    "stopped" says when and why."""
     direction = direction or default_direction(sim.eye)
     t_plan = time.perf_counter()
     prof = profile or profile_for(sim, amplitude_deg, direction, planner)
     t_plan = time.perf_counter() - t_plan
     sim.reset()
-    series = simulate(sim, prof, prof.end + SETTLE, progress)
+    t_end = prof.end + SETTLE if until is None else min(prof.end + SETTLE, float(until))
+    series = simulate(sim, prof, t_end, progress)
     moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
     main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
     final = np.degrees(series["fick"][-1])
@@ -112,6 +123,9 @@ def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, pr
         "planning_wall_time_s": t_plan,
         "simulation_wall_time_s": series["wall_time_s"],
         "steps": int(len(series["t"]) - 1),
+        "t_end_s": float(series["t"][-1]),
+        "complete": series["stopped"] is None,
+        "stopped": series["stopped"],
         "newton_iterations_total": int(series["iterations"].sum()),
     }
     if main:
