@@ -235,6 +235,28 @@ def test_git_commit(tmp_path):
     assert report.git_commit(str(tmp_path)) is None     # outside a repository: None, no exception
 
 
+def test_git_commit_flags_changed_code_not_changed_docs(tmp_path):
+    import shutil
+    import subprocess
+    if shutil.which("git") is None:
+        pytest.skip("no git")
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    for rel in ("eye_orbit_core/model.py", "config/calibrated.yaml", "docs/validation.md"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x\n")
+    subprocess.run(git + ["init", "-q"], check=True)
+    subprocess.run(git + ["add", "-A"], check=True)
+    subprocess.run(git + ["commit", "-qm", "c"], check=True)
+    sub = str(tmp_path / "eye_orbit_core")
+    assert re.fullmatch(r"[0-9a-f]{40}", report.git_commit(sub))
+    (tmp_path / "docs/validation.md").write_text("edited while the run ran\n")
+    assert re.fullmatch(r"[0-9a-f]{40}", report.git_commit(sub))
+    for rel in ("config/calibrated.yaml", "eye_orbit_core/model.py"):
+        (tmp_path / rel).write_text("y\n")
+        assert report.git_commit(sub).endswith(" (uncommitted changes)")
+        subprocess.run(git + ["checkout", "-q", "--", rel], check=True)
+
+
 def test_all_is_an_experiment_name():
     args = cli.build_parser().parse_args(["experiment", "all", "--model", "coarse", "--parameter-set", "seed",
                                           "--out", "D"])

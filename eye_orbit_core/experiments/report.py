@@ -257,15 +257,19 @@ def _stops(r):
 
 
 # ---------------------------------------------------------------------- the report
+CODE_PATHS = ("eye_orbit_core", "config")  # what an experiment's numbers depend on
+
+
 def git_commit(path=None):
     """'<sha>' of the repository holding `path` (default: this package), with
-    ' (uncommitted changes)' when tracked files differ from it; None without git."""
+    ' (uncommitted changes)' when tracked files of the code or the parameter sets differ from it
+    (CODE_PATHS; an edit of the docs during an hour-long run is not one); None without git."""
     path = path or os.path.dirname(os.path.abspath(__file__))
     try:
         sha = subprocess.run(["git", "-C", path, "rev-parse", "HEAD"], capture_output=True, text=True,
                              timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", path, "diff", "--quiet", "HEAD", "--"], capture_output=True,
-                               timeout=10).returncode != 0
+        dirty = subprocess.run(["git", "-C", path, "diff", "--quiet", "HEAD", "--"] + [f":/{p}" for p in CODE_PATHS],
+                               capture_output=True, timeout=10).returncode != 0
     except (OSError, subprocess.SubprocessError):
         return None
     return sha + (" (uncommitted changes)" if dirty else "") if sha else None
