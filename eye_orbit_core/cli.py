@@ -554,7 +554,8 @@ def _plot_saccade(series, result, path):
     ax[3].set_ylabel("activation (-)")
     ax[3].set_xlabel("time (ms)")
     ax[0].set_title(f"saccade, {result['model']} / {result['parameter_set']}: "
-                    f"{result['amplitude_deg']:.1f} deg, {result['peak_velocity_deg_s']:.0f} deg/s")
+                    f"{result['amplitude_deg']:.1f} deg, {result['peak_velocity_deg_s']:.0f} deg/s"
+                    + (f" (stopped at {result['stopped']['t_s'] * 1e3:.0f} ms)" if result.get("stopped") else ""))
     for a in ax:
         a.grid(True, alpha=0.3)
     fig.tight_layout()
