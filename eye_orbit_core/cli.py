@@ -482,10 +482,11 @@ def _experiment_report(args):
         raise SystemExit(f"eye-orbit experiment report: no experiment JSON in {args.out} "
                          f"(expected {', '.join(n + '.json' for n in report.EXPERIMENTS)})")
     first = next((r for r in results.values() if "error" not in r), {})
-    meta = {"model": first.get("model", args.model), "parameter_set": first.get("parameter_set", args.parameter_set),
+    model, pset = first.get("model", args.model), first.get("parameter_set", args.parameter_set)
+    meta = {"model": model, "parameter_set": pset,   # what the results were made with, not the defaults
             "git_commit": ", ".join(sorted(commits)),
-            "command": " ; ".join(f".venv/bin/eye-orbit experiment {n} --model {args.model} --parameter-set "
-                                  f"{args.parameter_set} --out {args.out}" for n in results)
+            "command": " ; ".join(f".venv/bin/eye-orbit experiment {n} --model {model} --parameter-set "
+                                  f"{pset} --out {args.out}" for n in results)
             + f" ; .venv/bin/eye-orbit experiment report --out {args.out}"}
     path = report.write_report(args.out, results, meta)
     met, judged = report.met_count(results)

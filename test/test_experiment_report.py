@@ -481,3 +481,12 @@ def test_a_sweep_compares_its_cases_where_all_of_them_ran(monkeypatch):
     assert summary["complete"] is False
     row = report.targets({"pretension-sweep": summary})[-1]
     assert row["met"] is False and "40.0 ms" in row["result"]
+
+
+def test_report_regenerates_with_the_model_and_set_the_results_were_made_with(tmp_path):
+    (tmp_path / "rest.json").write_text(json.dumps(dict(_rest(), model="paper", parameter_set="seed")))
+    assert cli.main(["experiment", "report", "--out", str(tmp_path)]) == 0  # no --model: defaults are coarse
+    text = (tmp_path / "report.md").read_text()
+    assert "model: `paper`" in text and "parameter set: `seed`" in text
+    assert "experiment rest --model paper --parameter-set seed --out" in text
+    assert "--model coarse" not in text

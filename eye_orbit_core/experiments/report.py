@@ -333,6 +333,9 @@ def _details(name, r):
             out.append(f"| {c['vertical_pretension_N'] * 1e3:.0f} | {c['horizontal_displacement_deg']:.3f} | "
                        f"{c['vertical_displacement_deg']:.3f} | {c['amplitude_deg']:.2f} | "
                        f"{c['peak_velocity_deg_s']:.0f} |")
+        if r.get("complete") is False and r["cases"] and "compared_at_s" in r["cases"][0]:
+            out.append(f"\nDisplacements at t = {r['cases'][0]['compared_at_s'] * 1e3:.0f} ms, where every case "
+                       "ran (a case stopped early).")
     elif name == "forced-duction":
         out.append("; ".join(f"{s}: {r[s]['rotation_deg']:.2f} deg under {r[s]['torque_Nmm']:.3f} N*mm"
                              for s in COLLINS_1981_NMM_PER_DEG if s in r) + ".")
