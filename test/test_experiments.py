@@ -110,6 +110,28 @@ def test_pretension_sweep_vertical_grows_horizontal_unchanged():
     assert abs(summary["horizontal_change_deg"]) < 0.1
 
 
+def test_fat_modulus_sweep_softer_fat_turns_more_gaze_barely_changes():
+    """Paper Table 3 on the coarse mesh, calibrated set, with the documented 14 deg saccade's
+    profile (no planning): 200 against 300 Pa. What the coarse mesh meets: the softer fat near
+    the globe turns further with the eye, and the gaze changes by less than 0.5 deg. Not met
+    (docs/validation.md): the paper's ~1e-4 rad; here it is ~2.6e-3 rad."""
+    import json
+    from pathlib import Path
+    from eye_orbit_core.experiments import fat_modulus_sweep
+    from eye_orbit_core.saccade import ActivationProfile
+    saved = Path(__file__).resolve().parents[1] / "docs/validation/runs/coarse_calibrated/saccade.json"
+    profile = ActivationProfile.from_dict(json.loads(saved.read_text())["profile"])
+    summary, _ = fat_modulus_sweep.run("coarse", "calibrated", moduli=(200.0, 300.0), baseline=300.0,
+                                       profile=profile)
+    soft, base = summary["cases"]
+    assert summary["complete"] and base["gaze_difference_max_rad"] == 0.0
+    assert base["fat_rotation_difference_rad"] == {"1-5": 0.0, "15-22": 0.0}
+    assert 0.0 < soft["gaze_difference_max_rad"] < np.radians(0.5)
+    assert abs(soft["fat_rotation_rad"]["1-5"]) > abs(base["fat_rotation_rad"]["1-5"])
+    assert soft["fat_rotation_difference_rad"]["1-5"] < 0  # the near fat turns with the eye (negative yaw)
+    assert abs(soft["amplitude_deg"] - base["amplitude_deg"]) < 0.5
+
+
 def test_offline_experiments_may_cut_a_step_deeper_than_the_node(monkeypatch):
     """The node stops halving a failing step at dt/16; experiments go on to dt/256 (the seed
     ramp on the paper mesh needs it), and so do the sweeps' own simulations, also after reset."""
