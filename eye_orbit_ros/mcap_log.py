@@ -373,8 +373,12 @@ class Recorder:
         Must be called from the main thread. If the signal arrives while this thread is inside
         :meth:`record`, closing waits until that message is written. The node should still
         close the recorder in a ``finally`` (rclpy turns SIGINT into a context shutdown).
+        A signal the process ignores is left ignored: a shell starts background jobs with
+        SIGINT ignored, and such a job must not lose its recording to a Ctrl-C meant for others.
         """
         for sig in signals:
+            if signal.getsignal(sig) == signal.SIG_IGN:
+                continue
             self._prev_handlers[sig] = signal.signal(sig, self._on_signal)
 
     def restore_signal_handlers(self) -> None:

@@ -334,8 +334,11 @@ CHILD = textwrap.dedent("""
     sys.path.insert(0, {test_dir!r})
     from test_mcap_log import sample, META, METADATA_NAME
     from eye_orbit_ros.mcap_log import Recorder
+    # what an interactive process has; a shell starts background jobs (e.g. `make test &`) with
+    # SIGINT ignored, which the child would inherit
+    signal.signal(signal.SIGINT, signal.SIG_IGN if sys.argv[2] == "ignored" else signal.default_int_handler)
     rec = Recorder(sys.argv[1], compression="zstd", chunk_size=8 * 1024)
-    if sys.argv[2] == "handlers":
+    if sys.argv[2] in ("handlers", "ignored"):
         rec.install_signal_handlers()
     rec.add_metadata(METADATA_NAME, META)
     k = 0
@@ -392,6 +395,21 @@ def test_signal_leaves_complete_bag(tmp_path, sig):
     _assert_prefix(b, expected(b.message_count // 7 + 10))
 
 
+def test_an_ignored_sigint_stays_ignored(tmp_path):
+    """A process that ignores SIGINT (a background job) keeps recording through one; SIGTERM
+    still closes the bag and ends it."""
+    p, out, n_ready = _run_child(tmp_path, "ignored")
+    p.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    assert p.poll() is None, p.communicate()[1]
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=20)
+    assert p.returncode == -signal.SIGTERM, err
+    b = read_bag(out)
+    assert not b.truncated, b.message
+    assert b.message_count > n_ready
+
+
 def test_recording_cost(tmp_path):
     """Cost of recording the node's default output: 5 topics at 200 Hz (not a timed assertion)."""
     steps = 2000  # 10 s of simulated time
@@ -444,8 +462,7 @@ def test_signal_whose_exception_was_lost_is_repeated_by_the_next_record(tmp_path
     """A signal that lands while Python runs a finalizer (__del__, a weakref callback) closes the
     bag, but the exception the previous handler raises there (KeyboardInterrupt for SIGINT) is
     printed and dropped by Python. The program's next record() then delivers the signal again
-    instead of failing with "recorder is closed" (the cause of a rare failure of
-    test_signal_leaves_complete_bag[2] under load)."""
+    instead of failing with "recorder is closed"."""
     calls = []
 
     def previous(s, f):
