@@ -180,7 +180,9 @@ def test_failed_experiment_and_unreadable_result():
 
 @pytest.mark.parametrize("name, path", [
     ("saccade", "saccade_coarse_seed.json")] + [
-    (name, f"runs/coarse_calibrated/{name}.json") for name in report.EXPERIMENTS])
+    (name, f"runs/coarse_calibrated/{name}.json") for name in report.EXPERIMENTS] + [
+    (name, f"runs/paper_seed/{name}.json")  # runs that stopped early
+    for name in ("saccade", "fat-modulus-sweep", "pretension-sweep")])
 def test_shipped_results_are_readable(name, path):
     """The JSON the experiments really write (docs/validation/) has what the table needs."""
     rows = report.targets({name: json.loads((VALIDATION / path).read_text())})
