@@ -255,7 +255,7 @@ def _experiment_saccade(args):
     print("  peak tensions (N): " + ", ".join(f"{k} {v:.3f}" for k, v in result["peak_force_N"].items()))
     print(f"  final gaze (deg): {', '.join(f'{v:.2f}' for v in result['final_gaze_deg'])}")
     print(f"  wrote {base}.json, .csv, .png")
-    return _stopped_early(args.name, [result])
+    return _stopped_early(args.name, result)
 
 
 def _experiment_sweep(args):
@@ -309,16 +309,17 @@ def _experiment_sweep(args):
         w.writeheader()
         w.writerows(rows)
     print(f"  wrote {base}.json, .csv" + ("" if args.name == "fat-deformation" else ", .png"))
-    return _stopped_early(args.name, result.get("cases", []))
+    return _stopped_early(args.name, result)
 
 
 STOPPED_EARLY = 3  # exit status: the results were written, but a dynamic run stopped early
 
 
-def _stopped_early(name, runs):
-    """Exit status of an experiment whose runs are `runs` (dicts with "stopped"): 0, or
-    STOPPED_EARLY after saying which run stopped, when and why."""
-    stops = [r["stopped"] for r in runs if r.get("stopped")]
+def _stopped_early(name, result):
+    """Exit status of an experiment with this result: 0, or STOPPED_EARLY after saying which
+    of its runs stopped, when and why."""
+    from .experiments import report
+    stops = report.stops(result)
     for st in stops:
         print(f"eye-orbit experiment {name}: STOPPED EARLY at t = {st['t_s'] * 1e3:.1f} ms ({st['reason']}); "
               f"the results are of the part that ran", flush=True)

@@ -428,16 +428,16 @@ def test_a_run_that_stops_early_is_reported_as_such(tmp_path, monkeypatch, capsy
     assert row["target"] == "the run reaches its planned end" and row["met"] is False
     assert "41.0 ms" in row["result"] and "element inverted" in row["result"]
     assert capsys.readouterr().out == ""
-    assert cli._stopped_early("saccade", [res]) == cli.STOPPED_EARLY
+    assert cli._stopped_early("saccade", res) == cli.STOPPED_EARLY
     assert "STOPPED EARLY at t = 41.0 ms" in capsys.readouterr().out
-    assert cli._stopped_early("saccade", [dict(res, stopped=None)]) == 0
+    assert cli._stopped_early("saccade", dict(res, stopped=None)) == 0
 
     # the dispatcher stamps the partial JSON instead of replacing it with a failure record
     monkeypatch.setattr(report, "git_commit", lambda path=None: "dddd")
 
     def partial(args):
         (tmp_path / "saccade.json").write_text(json.dumps(res))
-        return cli._stopped_early("saccade", [res])
+        return cli._stopped_early("saccade", res)
 
     monkeypatch.setattr(cli, "_experiment_saccade", partial)
     args = cli.build_parser().parse_args(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed",

@@ -50,8 +50,9 @@ def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down
             except OutOfRange as e:
                 entry["error"] = str(e)
             else:
-                if res.get("stopped"):  # measured, but not judged: the saccade did not run to its end
-                    entry["error"] = f"stopped at t = {res['stopped']['t_s'] * 1e3:.0f} ms: {res['stopped']['reason']}"
+                stop = res.get("stopped")
+                if stop:  # measured, but not judged: the saccade did not run to its end
+                    entry["error"] = f"stopped at t = {stop['t_s'] * 1e3:.0f} ms: {stop['reason']}"
                 entry.update({k: res[k] for k in ("amplitude_deg", "duration_ms", "peak_velocity_deg_s",
                                                   "overshoot_deg", "final_gaze_deg")})
                 ag = res["profile"]["info"]["agonist"]
@@ -60,7 +61,7 @@ def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down
                 entry["pulse_activation"] = res["profile"]["info"]["pulse_activation"]
                 entry["pulse_s"] = res["profile"]["info"]["pulse_s"]
                 entry["search_converged"] = res["profile"]["info"].get("search", {}).get("converged")
-                if not res.get("stopped"):
+                if not stop:
                     entry.update(assess(A, res))
                 series_by_case[(d, A)] = series
             cases.append(entry)

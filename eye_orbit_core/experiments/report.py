@@ -248,12 +248,16 @@ def targets(results_by_name):
     return rows
 
 
-def _stops(r):
-    """Where and why the dynamic runs of an experiment stopped early."""
+def stops(r):
+    """The {t_s, reason} of each dynamic run of an experiment's result that stopped early (the
+    saccade's own, or its cases' in a sweep); [] when every run reached its end."""
     runs = [r] if "stopped" in r else r.get("cases", [])
-    stops = [c["stopped"] for c in runs if c.get("stopped")]
-    return "; ".join(f"stopped at t = {s['t_s'] * 1e3:.1f} ms ({_one_line(s['reason'], 120)})" for s in stops) \
-        or "stopped early"
+    return [c["stopped"] for c in runs if c.get("stopped")]
+
+
+def _stops(r):
+    return "; ".join(f"stopped at t = {s['t_s'] * 1e3:.1f} ms ({_one_line(s['reason'], 120)})"
+                     for s in stops(r)) or "stopped early"
 
 
 # ---------------------------------------------------------------------- the report
