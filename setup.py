@@ -37,12 +37,17 @@ setup(
         include=['eye_orbit_core', 'eye_orbit_core.*', 'eye_orbit_ros', 'eye_orbit_ros.*'],
         exclude=['test', 'test.*'],
     ),
-    # Meshes, parameter files etc. shipped inside the core (if the folder exists).
-    package_data={'eye_orbit_core': ['data/*', 'data/**/*']},
+    # Everything under eye_orbit_core/data/, subfolders included, ships inside the package and is
+    # read with importlib.resources: the meshes, and the parameter sets through data/config, a
+    # symlink to config/ (build_py copies the files it points to, so a built install holds real
+    # copies while the sources keep one). See docs/setup.md, "Package data".
+    package_data={'eye_orbit_core': ['data/**/*']},
     include_package_data=False,
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
+        # ROS convention (share/<package>/config for launch files and users); the code reads the
+        # package-data copy above, which exists in every install kind, not this one.
         ('share/' + PACKAGE + '/config', rel_glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', rel_glob('launch/*.py')),
     ],

@@ -4,13 +4,18 @@ Every leaf has a dimension and an allowed range; unknown keys, missing keys,
 wrong units and out-of-range values raise ConfigError naming the file and the key.
 Quantities with units are written "300 Pa", "80 mN", "1.06 g/cm^3" (see units.py).
 """
+from importlib import resources
 from pathlib import Path
 
 import yaml
 
 from . import units
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
+# The parameter sets are package data, found the same way in every install (editable, pip, colcon
+# with or without --symlink-install). config/ at the repo root is the one place they are edited;
+# eye_orbit_core/data/config is a symlink to it, so an in-place install reads config/ itself and a
+# build copies the files through the link into the package (docs/setup.md, "Package data").
+CONFIG_DIR = resources.files(__package__) / "data" / "config"
 
 
 class ConfigError(ValueError):
@@ -134,15 +139,22 @@ def validate(data, where="<config>"):
     return cfg
 
 
+def known_sets():
+    """Names of the shipped parameter sets (CONFIG_DIR/*.yaml)."""
+    if not CONFIG_DIR.is_dir():
+        return []
+    return sorted(f.name[:-len(".yaml")] for f in CONFIG_DIR.iterdir() if f.name.endswith(".yaml"))
+
+
 def load(name_or_path):
-    """A parameter set by name (config/<name>.yaml) or by path."""
+    """A parameter set by name (config/<name>.yaml, shipped as package data) or by path."""
     p = Path(name_or_path)
     if not p.suffix:
         p = CONFIG_DIR / f"{name_or_path}.yaml"
-        if not p.exists():
-            known = sorted(x.stem for x in CONFIG_DIR.glob("*.yaml"))
-            raise ConfigError(f"unknown parameter set {name_or_path!r}; known: {', '.join(known)}")
-    if not p.exists():
+        if not p.is_file():
+            known = ", ".join(known_sets()) or f"none (no *.yaml in {CONFIG_DIR}: a broken install?)"
+            raise ConfigError(f"unknown parameter set {name_or_path!r}; known: {known}")
+    if not p.is_file():
         raise ConfigError(f"{p}: no such file")
     try:
         data = yaml.safe_load(p.read_text())
