@@ -1,4 +1,5 @@
-"""Packaging checks: package.xml, setup files, the pip/venv install and the colcon install.
+"""Packaging checks: package.xml, setup files, package data, the pip/venv install and the colcon
+install (the repo's own; test_workspace_install.py builds fresh copies, slow).
 
 The colcon checks need `scripts/setup.sh` (run by `make test`) to have built install/.
 Outside CI they are skipped when install/ is missing; with CI set they fail instead.
@@ -101,6 +102,25 @@ def test_requirements_are_exact_pins():
     assert not bad, f'not exact pins: {bad}'
 
 
+# ---------------------------------------------------------------- package data
+
+
+def test_parameter_sets_are_package_data_linked_to_config():
+    """config/ is the one place the sets are edited; the package reaches it through a link
+    (a build copies through it), so nothing is duplicated in git."""
+    link = ROOT / 'eye_orbit_core' / 'data' / 'config'
+    assert link.is_symlink() and os.readlink(link) == '../../config', link
+    from eye_orbit_core import config
+    assert config.CONFIG_DIR.resolve() == (ROOT / 'config').resolve()
+    assert config.known_sets() == sorted(p.stem for p in (ROOT / 'config').glob('*.yaml'))
+
+
+def test_unknown_parameter_set_names_the_known_ones():
+    from eye_orbit_core import config
+    with pytest.raises(config.ConfigError, match=r"unknown parameter set 'nope'; known: calibrated, seed"):
+        config.load('nope')
+
+
 # ---------------------------------------------------------------- pip / venv install
 
 
@@ -109,6 +129,17 @@ def test_core_imports_without_ros(tmp_path):
     code = ("import sys; import eye_orbit_core, eye_orbit_core.cli; "
             "bad = sorted(m for m in sys.modules if m.startswith('rclpy')); "
             "assert not bad, bad; assert callable(eye_orbit_core.cli.main)")
+    env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
+    r = run([sys.executable, '-c', code], cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr
+
+
+def test_installed_package_loads_its_data(tmp_path):
+    """The interpreter's own install (editable in the project venv) finds the parameter sets and
+    the coarse mesh from outside the repo."""
+    code = ("from eye_orbit_core import config, eye_geometry; "
+            "[config.load(n) for n in ('calibrated', 'seed')]; "
+            "assert len(eye_geometry.load('coarse').nodes) > 0")
     env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
     r = run([sys.executable, '-c', code], cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr
