@@ -42,7 +42,8 @@ def clean_env(**extra):
 
 
 def copy_checkout(dest):
-    """Copy the checkout's files (tracked + untracked, not ignored; symlinks stay symlinks)."""
+    """Copy the checkout's files (tracked + untracked, not ignored; symlinks stay symlinks) and
+    add PROBE; returns {path relative to dest: content} of the package data the copy holds."""
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         pytest.fail(f"{ROOT} is not a git checkout (or git is missing): cannot tell its files")
     names = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-co", "--exclude-standard", "-z"],
@@ -58,25 +59,19 @@ def copy_checkout(dest):
             shutil.copy2(src, dst)
     (dest / PROBE).parent.mkdir(parents=True)
     (dest / PROBE).write_text("a file in a nested data folder\n")
+    data = {}
+    for d, _, files in os.walk(dest / DATA, followlinks=True):  # through the config link
+        data.update({Path(d, f).relative_to(dest): Path(d, f).read_bytes() for f in files})
+    assert PROBE in data and DATA / "config" / "calibrated.yaml" in data, sorted(data)
+    return data
 
 
-def data_files():
-    """Relative paths of the package data the source tree holds (through the config link)."""
-    out = [PROBE]
-    for d, _, files in os.walk(ROOT / DATA, followlinks=True):
-        out += [Path(d, f).relative_to(ROOT) for f in files]
-    return out
-
-
-def expect_copies(site):
+def expect_copies(site, data):
     """Every package-data file is a regular file in `site` with the source's content."""
-    for rel in data_files():
+    for rel, content in data.items():
         got = site / rel
         assert got.is_file() and not got.is_symlink(), f"{rel} missing (or a link) in {site}"
-        want = (ROOT / rel).read_bytes() if rel != PROBE else b"a file in a nested data folder\n"
-        assert got.read_bytes() == want, f"{got} differs from the source's {rel}"
-    names = {p.name for p in (site / DATA / "config").glob("*.yaml")}
-    assert names == {p.name for p in (ROOT / "config").glob("*.yaml")} and names, names
+        assert got.read_bytes() == content, f"{got} differs from the source's {rel}"
 
 
 # what a user runs first: the shipped parameter sets and the coarse mesh, from the installed copy
@@ -97,7 +92,8 @@ def check_loads(python, env, cwd, prefix):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     module_file, nodes = r.stdout.splitlines()
-    assert Path(module_file).resolve().is_relative_to(Path(prefix).resolve()), f"imported {module_file}, not the copy in {prefix}"
+    assert Path(module_file).resolve().is_relative_to(Path(prefix).resolve()), \
+        f"imported {module_file}, not the copy in {prefix}"
     assert int(nodes.split()[0]) > 0
 
 
@@ -106,12 +102,12 @@ def check_loads(python, env, cwd, prefix):
 
 def test_pip_target_install_ships_package_data(tmp_path):
     src, target = tmp_path / "src", tmp_path / "target"
-    copy_checkout(src)
+    data = copy_checkout(src)
     r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
                         "--target", str(target), str(src)], env=clean_env(), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
-    expect_copies(target)
+    expect_copies(target, data)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     shutil.rmtree(src)  # nothing may be read from the sources
@@ -122,7 +118,8 @@ def test_pip_target_install_ships_package_data(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
+def built(tmp_path_factory):
+    """(workspace, package data of its sources) after a plain `colcon build`."""
     colcon = Path(sys.executable).with_name("colcon")
     if not colcon.is_file():
         msg = f"no colcon next to {sys.executable}"
@@ -130,12 +127,17 @@ def workspace(tmp_path_factory):
             pytest.fail(msg + " -- in CI the set-up must have installed it")
         pytest.skip(msg)
     ws = tmp_path_factory.mktemp("ws")
-    copy_checkout(ws / "src" / "eye_orbit")
+    data = copy_checkout(ws / "src" / "eye_orbit")
     r = subprocess.run([str(colcon), "build"], cwd=ws, env=clean_env(), capture_output=True, text=True,
                        timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr
     shutil.rmtree(ws / "src")  # nothing may be read from the sources
-    return ws
+    return ws, data
+
+
+@pytest.fixture(scope="module")
+def workspace(built):
+    return built[0]
 
 
 @pytest.fixture(scope="module")
@@ -158,10 +160,11 @@ def shebang_python(path):
     return path.read_text().splitlines()[0][2:].split()[0]
 
 
-def test_colcon_build_ships_package_data(workspace):
+def test_colcon_build_ships_package_data(built):
+    workspace, data = built
     sites = list((workspace / "install" / PKG / "lib").glob("python3*/site-packages"))
     assert len(sites) == 1, sites
-    expect_copies(sites[0])
+    expect_copies(sites[0], data)
 
 
 def test_workspace_imports_its_own_copy(workspace, ws_env, tmp_path):
