@@ -92,7 +92,7 @@ def _demo(args):
 
 def _mesh(args):
     import os
-    from . import eye_geometry as eg
+    from . import eye_mesher, mesh_io
     out = args.out
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".npz", ".vtu"):
@@ -101,12 +101,12 @@ def _mesh(args):
     if not os.path.isdir(outdir):
         raise SystemExit(f"eye-orbit mesh: output directory {outdir!r} does not exist")
     print(f"eye-orbit mesh: generating preset {args.preset!r}, {args.eye} eye (gmsh, deterministic)", flush=True)
-    mesh = eg.generate(args.preset, eye=args.eye)
+    mesh = eye_mesher.generate(args.preset, eye=args.eye)
     if ext == ".vtu":
-        eg.write_vtu(mesh, out)
+        mesh_io.write_vtu(mesh, out)
     else:
-        eg.save_npz(mesh, out)
-    s = eg.summary(mesh)
+        mesh_io.save_npz(mesh, out)
+    s = mesh_io.summary(mesh)
     print(f"  nodes {s['nodes']}, elements {s['elements']}")
     for name, n in s["elements_per_region"].items():
         print(f"  {name:16s} {n:7d} elements  {s['region_volume_ml'][name]:8.3f} ml")
@@ -155,11 +155,11 @@ def _experiment(args):
 
 def _experiment_static(args):
     """rest and forced-duction: JSON, XDMF series, and the forced-duction plot."""
-    from . import eye_geometry
+    from . import mesh_io
     from .config import ConfigError
     from .model import EyeModel
     try:
-        mesh = eye_geometry.load(args.model)
+        mesh = mesh_io.load(args.model)
         model = EyeModel(mesh, args.parameter_set)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise SystemExit(f"eye-orbit experiment: {e}")

@@ -116,9 +116,9 @@ class EyeModel:
     def _reference_path_lengths(self):
         """Reference path lengths (m): the generator's origin-pulley-tangent-arc-insertion paths
         for the anatomical muscles; the origin-insertion distance for any other."""
-        from . import eye_geometry
-        known = [m for m in self.muscles if m in eye_geometry.MUSCLES]
-        paths = eye_geometry.muscle_paths(eye=self.eye, muscles=known) if known else {}
+        from . import anatomy
+        known = [m for m in self.muscles if m in anatomy.MUSCLES]
+        paths = anatomy.muscle_paths(eye=self.eye, muscles=known) if known else {}
         out = {}
         for m in self.muscles:
             if m in paths:

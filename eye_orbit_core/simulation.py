@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from . import config as config_mod
-from . import eye_geometry, units
+from . import mesh_io, units
 from .gaze import fick_angles, line_of_sight
 from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, StaticSolver
 from .model import EyeModel
@@ -36,11 +36,11 @@ def model_spec(model):
 
     A model YAML holds `mesh:` (a preset or an .npz path, relative to the YAML) and optionally
     `dt:` (a quantity such as '0.5 ms') overriding the parameter set's time step."""
-    if model in eye_geometry.PRESETS:
+    if model in mesh_io.SHIPPED:
         return {"name": model, "mesh": model, "dt": None}
     path = Path(model)
     if not path.is_file():
-        raise ValueError(f"model {model!r} is neither a preset ({', '.join(sorted(eye_geometry.PRESETS))}) nor a model YAML file")
+        raise ValueError(f"model {model!r} is neither a preset ({', '.join(sorted(mesh_io.SHIPPED))}) nor a model YAML file")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
@@ -48,7 +48,7 @@ def model_spec(model):
     if not isinstance(data, dict) or "mesh" not in data:
         raise ValueError(f"model file {path}: needs a `mesh:` entry (a preset or an .npz path)")
     mesh = str(data["mesh"])
-    if mesh not in eye_geometry.PRESETS:
+    if mesh not in mesh_io.SHIPPED:
         mesh = str((path.parent / mesh).resolve())
         if not Path(mesh).is_file():
             raise ValueError(f"model file {path}: mesh file {mesh} does not exist")
@@ -64,10 +64,10 @@ def model_spec(model):
 
 
 def _load_mesh(mesh, eye):
-    if mesh in eye_geometry.PRESETS:
-        return eye_geometry.load(mesh, eye=eye)
-    m = eye_geometry.load_npz(mesh)
-    return eye_geometry.mirror(m) if eye == "right" else m
+    if mesh in mesh_io.SHIPPED:
+        return mesh_io.load(mesh, eye=eye)
+    m = mesh_io.load_npz(mesh)
+    return mesh_io.mirror(m) if eye == "right" else m
 
 
 @dataclass

@@ -11,7 +11,7 @@ import copy
 import sys
 import time
 
-from eye_orbit_core import config, eye_geometry
+from eye_orbit_core import config, mesh_io
 from eye_orbit_core.experiments import forced_duction
 from eye_orbit_core.model import EyeModel
 
@@ -28,7 +28,7 @@ def stiffness(mesh, base, s, side="nasal"):
 
 
 def main(preset="paper"):
-    mesh = eye_geometry.load(preset)
+    mesh = mesh_io.load(preset)
     base = config.load("calibrated")
     print(f"base: mu = {base['muscle']['mu']:g} Pa, contact E = {base['contact']['E']:g} Pa, "
           f"fat E = {base['fat']['intraconal']['E']:g} / {base['fat']['extraconal']['E']:g} Pa")

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from eye_orbit_core import config, eye_geometry
+from eye_orbit_core import config, mesh_io
 from eye_orbit_core.experiments import forced_duction, rest
 from eye_orbit_core.materials import muscle
 from eye_orbit_core.model import EyeModel, activation_to_wa
@@ -14,7 +14,7 @@ from eye_orbit_core.model import EyeModel, activation_to_wa
 
 @pytest.fixture(scope="module")
 def coarse():
-    return eye_geometry.load("coarse")
+    return mesh_io.load("coarse")
 
 
 @pytest.fixture(scope="module")

@@ -1,97 +1,46 @@
-"""Deterministic generator of the eye-orbit finite-element mesh (gmsh, OpenCASCADE kernel).
-
-Orbit frame (REP-103, ros_interface.md "Frames and angles"): x forward along the primary line of
-sight, y to the subject's left, z up, origin at the globe centre. Default eye: LEFT; the right eye is
-the exact mirror image (y -> -y). The CAD model is built in millimetres; the returned Mesh is in metres.
+"""Deterministic gmsh (OpenCASCADE) construction of the eye-orbit finite-element mesh from the
+anatomy in eye_orbit_core.anatomy.
 
 What is meshed (the globe itself is a rigid body and is NOT meshed):
-  * rectus muscles (one region per muscle of MUSCLES, in table order), bands of width x thickness
-    following origin -> pulley -> tangent to the globe -> arc of contact -> insertion;
+  * rectus muscles (one region per muscle of anatomy.MUSCLES, in table order), bands of width x
+    thickness following origin -> pulley -> tangent to the globe -> arc of contact -> insertion;
   * "globe_contact": a thin low-stiffness shell on the globe surface inside the orbit (between globe
     and fat, and between globe and muscle along the arc of contact); muscles reach through it to the
     globe only in their insertion footprint;
   * orbital fat, split into "intraconal_fat" (inside the cone spanned by the rectus muscle centre
     lines) and "extraconal_fat" (outside it), filling a pear-shaped orbit.
 
-Node sets: globe_surface, orbit_wall, anterior, <muscle>_origin, <muscle>_insertion.
-Surface sets: globe_surface, orbit_wall, anterior, <muscle>_origin, <muscle>_insertion.
-
-Public functions: generate(preset, eye, **overrides) -> Mesh; summary(mesh) -> dict;
-load(preset, eye) -> Mesh (shipped mesh); save_npz / load_npz; muscle_paths(params, eye).
+Node and surface sets: globe_surface, orbit_wall, anterior, <muscle>_origin, <muscle>_insertion.
+The CAD model is built in millimetres; generate() returns a Mesh in metres. Files, the shipped
+meshes and summaries: eye_orbit_core.mesh_io.
 """
-import json
 import math
-import os
 import time
 
 import numpy as np
 
+from . import anatomy
+from .anatomy import MUSCLES, MusclePath, anterior_cone_sin_cos, to_orbit, unit
 from .mesh import Mesh, TET_FACES
-
-DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
-
-# Muscle path points, RIGHT eye, frame x anterior, y superior, z lateral, metres.
-# Source: reference_values.yaml geometry.muscle_path_points_eye_frame (mitkof6/upat_eye_model,
-# UPAT_Eye_Model_Passive_Pulleys_v4.osim, after Iskander et al. 2018).
-# Widths: reference_values.yaml geometry.eom_cadaver_dimensions.width_mm (Ridyard 2015), mm.
-# "cone": the muscle is one of the cone muscles (intraconal / extraconal fat boundary).
-# Add SO / IO rows here later; nothing below assumes four muscles.
-MUSCLES = {
-    "LR": {"origin": [-0.034, 0.0006, -0.013], "pulley": [-0.0102, 0.0003, 0.012],
-           "insertion": [0.0065, 0.0, 0.0101], "width_mm": 6.7, "cone": True},
-    "MR": {"origin": [-0.030, 0.0006, -0.017], "pulley": [-0.0053, 0.00014, -0.0146],
-           "insertion": [0.0088, 0.0, -0.0096], "width_mm": 7.9, "cone": True},
-    "SR": {"origin": [-0.0317, 0.0036, -0.016], "pulley": [-0.0092, 0.012, -0.002],
-           "insertion": [0.0076, 0.0104, 0.0], "width_mm": 6.5, "cone": True},
-    "IR": {"origin": [-0.0317, -0.0024, -0.016], "pulley": [-0.0042, -0.0128, -0.0042],
-           "insertion": [0.00805, -0.0102, 0.0], "width_mm": 6.2, "cone": True},
-}
+from .mesh_io import mirror
 
 REGION_ORDER_TAIL = ["globe_contact", "intraconal_fat", "extraconal_fat"]
 
-# Orbit (bony cavity) as a loft of ellipses in planes x = const (left eye, mm):
-# columns x, half-width (y), half-height (z), centre y, centre z. First row = anterior opening
-# (rim plane), last row = apex (optic canal side). Scaled by the 'orbit_scale' parameter
-# about the rim centre (only the half-axes, not the x stations).
-ORBIT_SECTIONS_MM = [
-    # x      a     b     cy     cz
-    [11.0, 17.5, 20.0, 0.0, 0.0],
-    [1.0, 17.5, 18.5, 0.0, 0.0],
-    [-10.0, 16.5, 16.5, -1.0, 0.3],
-    [-20.0, 12.5, 13.0, -6.0, 0.6],
-    [-30.0, 8.5, 9.0, -11.5, 1.0],
-    [-38.0, 5.0, 5.5, -16.0, 1.3],
-    [-43.0, 2.5, 2.5, -19.0, 1.5],
-]
-
+# How finely and by which gmsh algorithms the anatomy is meshed.
 DEFAULTS = {
-    "globe_radius_mm": 12.0,
-    "contact_thickness_mm": 0.75,     # globe_contact shell
-    "muscle_thickness_mm": 2.0,       # float or {muscle: value}
-    "muscle_widths_mm": None,         # None -> MUSCLES[...]["width_mm"]; or {muscle: value}
-    "origin_width_fraction": 0.45,    # width at the origin / width at pulley and insertion
-    "inner_corner_depth_mm": 0.4,     # from the tangent point on, the band section reaches into
-                                      # the globe (its inner corners this deep); the contact shell
-                                      # and the globe cut it, so its inner face there lies on the
-                                      # shell, and it lifts off at a finite angle (no cusp)
-    "insertion_length_mm": 2.0,       # arc length of the insertion footprint (muscle on the globe)
-    "orbit_sections_mm": ORBIT_SECTIONS_MM,
-    "orbit_scale": 1.0,
-    "anterior_cone_radius_mm": 7.5,   # radius, in the rim plane, of the cone (apex at the globe
-                                      # centre) that closes the opening between globe and rim
-    "muscles": None,                  # None -> all of MUSCLES; or list of names
     "h_muscle_mm": 1.0,
     "h_contact_mm": 1.0,
     "h_fat_mm": 3.0,
     "h_insertion_mm": 1.0,            # element size around the insertion footprints
     "h_grade_mm": 8.0,                # distance over which the size grows from fine to h_fat
-    "arc_step_deg": 7.5,
+    "arc_step_deg": 7.5,              # band sections along the arc of contact (its faceting)
     "optimize_netgen": True,
     "seed": 1,
-    "extra_optimize": (),               # extra gmsh optimize passes after generate(3)
-    "algorithm_2d": 1,                 # MeshAdapt: robust on the thin ruled faces
+    "extra_optimize": (),             # extra gmsh optimize passes after generate(3)
+    "algorithm_2d": 1,                # MeshAdapt: robust on the thin ruled faces
 }
 
+# Mesh resolutions; the anatomy is the same for all. Their meshes ship (eye_orbit_core.mesh_io).
 PRESETS = {
     "coarse": {"h_muscle_mm": 3.5, "h_contact_mm": 4.0, "h_fat_mm": 10.0, "h_grade_mm": 5.0,
                "h_insertion_mm": 2.5, "arc_step_deg": 15.0},
@@ -101,112 +50,33 @@ PRESETS = {
 
 
 def _params(preset, overrides):
+    """Meshing DEFAULTS, the preset and the overrides, merged with the anatomy's parameters."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; known: {', '.join(sorted(PRESETS))}")
+    for k in overrides:
+        if k not in DEFAULTS and k not in anatomy.DEFAULTS:
+            known = sorted(set(DEFAULTS) | set(anatomy.DEFAULTS))
+            raise ValueError(f"unknown mesh parameter {k!r}; known: {', '.join(known)}")
     p = dict(DEFAULTS)
     p.update(PRESETS[preset])
-    for k, v in overrides.items():
-        if k not in DEFAULTS:
-            raise ValueError(f"unknown mesh parameter {k!r}; known: {', '.join(sorted(DEFAULTS))}")
-        p[k] = v
-    names = list(MUSCLES) if p["muscles"] is None else list(p["muscles"])
-    for n in names:
-        if n not in MUSCLES:
-            raise ValueError(f"unknown muscle {n!r}; known: {', '.join(MUSCLES)}")
-    p["muscles"] = names
-    th = p["muscle_thickness_mm"]
-    p["thickness"] = {n: float(th[n] if isinstance(th, dict) else th) for n in names}
-    w = p["muscle_widths_mm"] or {}
-    p["width"] = {n: float(w.get(n, MUSCLES[n]["width_mm"])) for n in names}
-    for key in ("globe_radius_mm", "contact_thickness_mm", "h_muscle_mm", "h_contact_mm", "h_fat_mm"):
+    p.update({k: v for k, v in overrides.items() if k in DEFAULTS})
+    p.update(anatomy.parameters(**{k: v for k, v in overrides.items() if k in anatomy.DEFAULTS}))
+    for key in ("h_muscle_mm", "h_contact_mm", "h_fat_mm"):
         if not float(p[key]) > 0:
             raise ValueError(f"{key} must be > 0, got {p[key]}")
     return p
 
 
-def _to_orbit(v, eye):
-    """Right-eye data frame (x ant, y sup, z lat) -> orbit frame of the requested eye."""
-    x, y, z = (float(c) for c in v)
-    if eye == "left":
-        return np.array([x, z, y])
-    if eye == "right":
-        return np.array([x, -z, y])
-    raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
-
-
-def _unit(v):
-    return v / np.linalg.norm(v)
-
-
-class Path:
-    """Muscle path: origin O -> pulley P (straight), P -> T tangent to the sphere of radius r in
-    the plane through the globe centre, P and the insertion, then the great-circle arc T -> I.
-    Units as given (mm inside the generator)."""
-
-    def __init__(self, O, P, I_dir, r):
-        self.O, self.P, self.r = np.asarray(O, float), np.asarray(P, float), float(r)
-        nP = np.linalg.norm(self.P)
-        if nP <= r * 1.01:
-            raise ValueError(f"pulley at {nP:.2f} from the globe centre is not outside the path radius {r:.2f}")
-        self.e1 = self.P / nP
-        self.m = _unit(np.cross(self.P, I_dir))           # normal of the muscle plane
-        self.e2 = np.cross(self.m, self.e1)
-        self.phi_I = math.atan2(float(I_dir @ self.e2), float(I_dir @ self.e1))
-        self.beta = math.acos(r / nP)
-        if self.phi_I <= self.beta:
-            raise ValueError("insertion lies before the tangent point: no arc of contact")
-        self.T = self.at_angle(self.beta)
-        self.I = self.at_angle(self.phi_I)
-        self.L1 = float(np.linalg.norm(self.P - self.O))
-        self.L2 = float(np.linalg.norm(self.T - self.P))
-        self.L3 = r * (self.phi_I - self.beta)
-        self.length = self.L1 + self.L2 + self.L3
-        self.t1 = (self.P - self.O) / self.L1
-        self.t2 = (self.T - self.P) / self.L2
-
-    def at_angle(self, phi):
-        return self.r * (math.cos(phi) * self.e1 + math.sin(phi) * self.e2)
-
-    def tangent_at_angle(self, phi):
-        return -math.sin(phi) * self.e1 + math.cos(phi) * self.e2
-
-    def tangents(self, pts):
-        """Unit path tangent at the point of the path nearest to each of pts (n, 3)."""
-        pts = np.atleast_2d(pts)
-        best_d = np.full(len(pts), np.inf)
-        tang = np.zeros_like(pts)
-        for A, t, L in ((self.O, self.t1, self.L1), (self.P, self.t2, self.L2)):
-            s = np.clip((pts - A) @ t, 0.0, L)
-            d = np.linalg.norm(pts - (A + s[:, None] * t), axis=1)
-            sel = d < best_d
-            best_d[sel], tang[sel] = d[sel], t
-        u, v = pts @ self.e1, pts @ self.e2
-        phi = np.clip(np.arctan2(v, u), self.beta, self.phi_I)
-        q = self.r * (np.cos(phi)[:, None] * self.e1 + np.sin(phi)[:, None] * self.e2)
-        d = np.linalg.norm(pts - q, axis=1)
-        sel = d < best_d
-        tang[sel] = -np.sin(phi[sel])[:, None] * self.e1 + np.cos(phi[sel])[:, None] * self.e2
-        return tang
-
-    def polyline(self, n_arc=20):
-        """Points along the path (for plots, markers and the cone test)."""
-        phis = np.linspace(self.beta, self.phi_I, n_arc)
-        return np.vstack([self.O, self.P] + [self.at_angle(f) for f in phis])
-
-
-def muscle_paths(preset="coarse", eye="left", centreline=False, **overrides):
-    """{muscle: Path} in METRES. centreline=False: line of action on the globe (radius R);
-    True: the band's centre line (radius R + contact thickness + half the band thickness)."""
-    p = _params(preset, overrides)
+def _band_paths_mm(p):
+    """{muscle: MusclePath} of the band centre lines (mm): on the contact shell, half a band
+    thickness out."""
     R = p["globe_radius_mm"]
-    out = {}
+    paths = {}
     for n in p["muscles"]:
         d = MUSCLES[n]
-        O, P, I = (_to_orbit(d[k], eye) * 1e3 for k in ("origin", "pulley", "insertion"))
-        r = R + (p["contact_thickness_mm"] + 0.5 * p["thickness"][n] if centreline else 0.0)
-        path = Path(O * 1e-3, P * 1e-3, _unit(I), r * 1e-3)
-        out[n] = path
-    return out
+        O, P, I = (to_orbit(d[k], "left") * 1e3 for k in ("origin", "pulley", "insertion"))
+        paths[n] = MusclePath(O, P, unit(I), R + p["contact_thickness_mm"] + 0.5 * p["thickness"][n])
+    return paths
 
 
 # ----------------------------------------------------------------------------------------------
@@ -231,16 +101,16 @@ def _muscle_solid(occ, path, W, th, R, tc, depth, taper, arc_step_deg):
         raise ValueError("inner_corner_depth_mm too small for this band")
     m = path.m
     # section at the origin: perpendicular to t1, width direction = muscle plane normal projected
-    wO = _unit(m - (m @ path.t1) * path.t1)
-    n2 = _unit(path.T)                                   # outward normal of the P->T segment
+    wO = unit(m - (m @ path.t1) * path.t1)
+    n2 = unit(path.T)                                   # outward normal of the P->T segment
     nO = np.cross(path.t1, wO)
     if nO @ n2 < 0:
         nO = -nO
     wire_O = _rect_wire(occ, path.O, wO, nO, 0.5 * taper * W, -0.5 * th, a_out)
     # mitre section at the pulley
-    b = _unit(path.t1 + path.t2)
-    nP = _unit(n2 - (n2 @ b) * b)
-    wP = _unit(m - (m @ b) * b - (m @ nP) * nP)
+    b = unit(path.t1 + path.t2)
+    nP = unit(n2 - (n2 @ b) * b)
+    wP = unit(m - (m @ b) * b - (m @ nP) * nP)
     scale = 1.0 / max(0.5, math.sqrt(0.5 * (1.0 + float(path.t1 @ path.t2))))
     # at the pulley the section is the plain band, unless its inner face would pass within 1 mm
     # of the contact shell: then it is deepened already there (lift-off on the origin segment)
@@ -251,7 +121,7 @@ def _muscle_solid(occ, path, W, th, R, tc, depth, taper, arc_step_deg):
     n_arc = max(2, int(math.ceil(math.degrees(path.phi_I - path.beta) / arc_step_deg)))
     for phi in np.linspace(path.beta, path.phi_I, n_arc + 1):
         c = path.at_angle(phi)
-        wires.append(_rect_wire(occ, c, m, _unit(c), 0.5 * W, a_in_full, a_out))
+        wires.append(_rect_wire(occ, c, m, unit(c), 0.5 * W, a_in_full, a_out))
     # one ruled loft (planar / ruled facets between sections): robust, no self-intersection at
     # the pulley bend; the arc facets deviate from the circle by < 0.05 mm at 7.5 deg steps
     out = occ.addThruSections(wires, makeSolid=True, makeRuled=True)
@@ -267,7 +137,7 @@ def _foot_cutter(occ, path, R, length):
     if phi_F <= path.beta:
         raise ValueError("insertion_length_mm is longer than the arc of contact")
     t = path.tangent_at_angle(phi_F)
-    u = _unit(path.at_angle(phi_F))
+    u = unit(path.at_angle(phi_F))
     m = path.m
     box = occ.addBox(0.0, 0.0, -15.0, 20.0, 25.0, 30.0)   # local (t, u, m) coordinates
     A = np.column_stack([t, u, m])
@@ -409,7 +279,7 @@ def _size_field(gmsh, p, vols, muscle_names, paths_mm):
     R, tc = p["globe_radius_mm"], p["contact_thickness_mm"]
     for n in muscle_names:
         pa = paths_mm[n]
-        c = _unit(pa.at_angle(pa.phi_I - 0.5 * p["insertion_length_mm"] / R)) * (R + 0.5 * tc)
+        c = unit(pa.at_angle(pa.phi_I - 0.5 * p["insertion_length_mm"] / R)) * (R + 0.5 * tc)
         ball = f.add("Ball")
         f.setNumber(ball, "XCenter", float(c[0]))
         f.setNumber(ball, "YCenter", float(c[1]))
@@ -515,12 +385,6 @@ def _extract(gmsh, p, vols, paths_mm):
     return nodes, tets, regions, region_names, fibres
 
 
-def _cone_sin_cos(p):
-    x_rim = float(np.asarray(p["orbit_sections_mm"], float)[0, 0])
-    th = math.atan2(p["anterior_cone_radius_mm"], x_rim)
-    return math.sin(th), math.cos(th)
-
-
 def _sets(mesh, p, paths_mm):
     """Node and surface sets from the geometry (mm coordinates)."""
     R = p["globe_radius_mm"]
@@ -530,7 +394,7 @@ def _sets(mesh, p, paths_mm):
     bf = mesh.boundary_faces()
     r = np.linalg.norm(x, axis=1)
     on_globe = np.abs(r - R) < tol
-    sin_c, cos_c = _cone_sin_cos(p)
+    sin_c, cos_c = anterior_cone_sin_cos(p)
     rho = np.linalg.norm(x[:, 1:], axis=1)
     on_cone = np.abs(rho * cos_c - x[:, 0] * sin_c) < tol
     fc = x[bf].mean(axis=1)
@@ -565,19 +429,15 @@ def _sets(mesh, p, paths_mm):
 
 def generate(preset="coarse", eye="left", **overrides):
     """Generate the eye-orbit mesh. preset: 'coarse' (~8k tets, tests) or 'paper' (~32k tets).
-    eye: 'left' (default) or 'right' (exact mirror y -> -y). overrides: see DEFAULTS.
+    eye: 'left' (default) or 'right' (exact mirror y -> -y). overrides: see DEFAULTS here and in
+    anatomy.DEFAULTS.
     Returns an eye_orbit_core.mesh.Mesh in metres."""
     if eye not in ("left", "right"):
         raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
     import gmsh
     p = _params(preset, overrides)
     t0 = time.perf_counter()
-    R = p["globe_radius_mm"]
-    paths_mm = {}
-    for n in p["muscles"]:
-        d = MUSCLES[n]
-        O, P, I = (_to_orbit(d[k], "left") * 1e3 for k in ("origin", "pulley", "insertion"))
-        paths_mm[n] = Path(O, P, _unit(I), R + p["contact_thickness_mm"] + 0.5 * p["thickness"][n])
+    paths_mm = _band_paths_mm(p)
     own = not gmsh.isInitialized()
     if own:
         gmsh.initialize(readConfigFiles=False, interruptible=False)
@@ -610,109 +470,3 @@ def generate(preset="coarse", eye="left", **overrides):
     return mesh
 
 
-def mirror(mesh):
-    """Mirror y -> -y (left <-> right eye); keeps positive orientation and outward faces."""
-    nodes = mesh.nodes * np.array([1.0, -1.0, 1.0])
-    tets = mesh.tets[:, [0, 2, 1, 3]]
-    fib = mesh.fibres * np.array([1.0, -1.0, 1.0])
-    out = Mesh(nodes, tets, mesh.regions.copy(), dict(mesh.region_names), fib,
-               {k: v.copy() for k, v in mesh.node_sets.items()},
-               {k: v[:, [0, 2, 1]].copy() for k, v in mesh.surface_sets.items()})
-    return out
-
-
-# ----------------------------------------------------------------------------------------------
-# summary, storage
-
-def summary(mesh):
-    """Counts, quality, volumes (ml) and muscle data of a generated or loaded mesh (muscle path
-    lengths and the globe part inside the orbit use the default geometry parameters)."""
-    q = mesh.quality()
-    V = mesh.volumes()
-    names = sorted(mesh.region_names, key=mesh.region_names.get)
-    out = {"nodes": int(mesh.n_nodes), "elements": int(mesh.n_elements),
-           "elements_per_region": {n: int(np.sum(mesh.regions == mesh.region_names[n])) for n in names},
-           "radius_ratio_min": float(q.min()), "radius_ratio_mean": float(q.mean()),
-           "radius_ratio_below_0.2": int(np.sum(q < 0.2)),
-           "min_volume_m3": float(V.min()),
-           "region_volume_ml": {n: float(V[mesh.regions == mesh.region_names[n]].sum() * 1e6) for n in names},
-           "tissue_volume_ml": float(V.sum() * 1e6)}
-    meta = getattr(mesh, "meta", {}) or {}
-    eye = meta.get("eye", "left")
-    R = 0.012
-    # globe part inside the orbit: sphere minus the cap in front of the rim plane
-    sin_c, cos_c = _cone_sin_cos(DEFAULTS)
-    h = R * (1.0 - cos_c)
-    globe_in = 4.0 / 3.0 * math.pi * R ** 3 - math.pi * h * h * (3 * R - h) / 3.0
-    out["globe_inside_orbit_ml"] = globe_in * 1e6
-    out["orbit_volume_ml"] = out["tissue_volume_ml"] + out["globe_inside_orbit_ml"]
-    muscles = [n for n in names if n in MUSCLES]
-    try:
-        paths = muscle_paths(eye=eye, muscles=muscles)
-    except ValueError:
-        paths = {}
-    mus = {}
-    for n in muscles:
-        e = mesh.region_elements(n)
-        vol = float(V[e].sum())
-        pa = paths.get(n)
-        mus[n] = {"elements": int(len(e)), "volume_mm3": vol * 1e9,
-                  "path_length_mm": pa.length * 1e3 if pa else None,
-                  "arc_of_contact_mm": pa.L3 * 1e3 if pa else None,
-                  "mean_cross_section_mm2": vol / pa.length * 1e6 if pa else None,
-                  "origin_nodes": int(len(mesh.node_sets.get(f"{n}_origin", []))),
-                  "insertion_nodes": int(len(mesh.node_sets.get(f"{n}_insertion", [])))}
-    out["muscles"] = mus
-    out["node_sets"] = {k: int(len(v)) for k, v in mesh.node_sets.items()}
-    if "generation_time_s" in meta:
-        out["generation_time_s"] = meta["generation_time_s"]
-    return out
-
-
-def save_npz(mesh, path):
-    """Compressed npz: nodes, tets (int32), regions (int8), region names, fibres, sets, meta."""
-    arrays = {"nodes": mesh.nodes, "tets": mesh.tets.astype(np.int32),
-              "regions": mesh.regions.astype(np.int16), "fibres": mesh.fibres,
-              "region_names": np.array(json.dumps(mesh.region_names)),
-              "meta": np.array(json.dumps(getattr(mesh, "meta", {}) or {}, default=str))}
-    for k, v in mesh.node_sets.items():
-        arrays["nodeset__" + k] = v.astype(np.int32)
-    for k, v in mesh.surface_sets.items():
-        arrays["surfset__" + k] = v.astype(np.int32)
-    np.savez_compressed(path, **arrays)
-
-
-def load_npz(path):
-    with np.load(path, allow_pickle=False) as z:
-        ns = {k[len("nodeset__"):]: z[k] for k in z.files if k.startswith("nodeset__")}
-        ss = {k[len("surfset__"):]: z[k] for k in z.files if k.startswith("surfset__")}
-        mesh = Mesh(z["nodes"], z["tets"], z["regions"], json.loads(str(z["region_names"])),
-                    z["fibres"], ns, ss)
-        mesh.meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
-    return mesh
-
-
-def shipped_path(preset):
-    return os.path.join(DATA_DIR, f"eye_{preset}.npz")
-
-
-def load(preset="coarse", eye="left"):
-    """The shipped mesh of a preset (left eye; eye='right' mirrors it)."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; known: {', '.join(sorted(PRESETS))}")
-    mesh = load_npz(shipped_path(preset))
-    if eye == "right":
-        meta = dict(mesh.meta, eye="right")
-        mesh = mirror(mesh)
-        mesh.meta = meta
-    elif eye != "left":
-        raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
-    return mesh
-
-
-def write_vtu(mesh, path):
-    import meshio
-    m = meshio.Mesh(mesh.nodes, [("tetra", mesh.tets)],
-                    cell_data={"region": [mesh.regions.astype(np.int32)], "fibre": [mesh.fibres],
-                               "radius_ratio": [mesh.quality()]})
-    m.write(path)
