@@ -174,7 +174,7 @@ def muscle_paths(eye="left", centreline=False, **overrides):
     out = {}
     for n in p["muscles"]:
         d = MUSCLES[n]
-        # via mm, as the mesher builds its CAD paths (keeps the lengths bit-identical to before)
+        # through mm and back, as the mesher's CAD paths (mm) are built from the same table
         O, P, I = (to_orbit(d[k], eye) * 1e3 for k in ("origin", "pulley", "insertion"))
         r = R + (p["contact_thickness_mm"] + 0.5 * p["thickness"][n] if centreline else 0.0)
         out[n] = MusclePath(O * 1e-3, P * 1e-3, unit(I), r * 1e-3)

@@ -98,7 +98,8 @@ def summary(mesh):
     meta = getattr(mesh, "meta", {}) or {}
     eye = meta.get("eye", "left")
     R = anatomy.DEFAULTS["globe_radius_mm"] * 1e-3
-    # globe part inside the orbit: sphere minus the cap in front of the anterior cone
+    # globe part inside the orbit: sphere minus the cap in front of the circle where the
+    # anterior cone meets it
     sin_c, cos_c = anatomy.anterior_cone_sin_cos(anatomy.DEFAULTS)
     h = R * (1.0 - cos_c)
     globe_in = 4.0 / 3.0 * math.pi * R ** 3 - math.pi * h * h * (3 * R - h) / 3.0

@@ -1,7 +1,8 @@
-"""Mesh construction, geometry and validation."""
+"""Mesh construction, geometry and validation; the mesh files and the mirror of mesh_io."""
 import numpy as np
 import pytest
 
+from eye_orbit_core import mesh_io
 from eye_orbit_core.mesh import Mesh, box, perturb
 
 
@@ -83,3 +84,67 @@ def test_region_lookup_error_names_the_regions():
     m = box(1.0, 1.0, 1.0, 1, 1, 1)
     with pytest.raises(KeyError, match="no region 'fat'"):
         m.region_elements("fat")
+
+
+def _labelled_box():
+    """A small box mesh with two regions, fibres, node and surface sets and meta, like the eye's."""
+    m = perturb(box(0.02, 0.01, 0.01, 3, 2, 2, origin=(0.0, 0.002, -0.005)), 0.2, seed=3)
+    x = m.nodes
+    m.regions = (m.nodes[m.tets].mean(axis=1)[:, 0] > 0.01).astype(np.int64)
+    m.region_names = {"muscle": 0, "fat": 1}
+    m.fibres = np.zeros((m.n_elements, 3))
+    m.fibres[m.regions == 0] = [1.0, 0.0, 0.0]
+    m.node_sets["wall"] = np.flatnonzero(x[:, 0] == 0.0)
+    m.surface_sets["wall"] = m.faces_where(lambda p: p[:, 0] == 0.0)
+    m.meta = {"preset": "test", "eye": "left"}
+    return m.check()
+
+
+def test_npz_roundtrip_is_exact(tmp_path):
+    m = _labelled_box()
+    mesh_io.save_npz(m, tmp_path / "m.npz")
+    back = mesh_io.load_npz(tmp_path / "m.npz")
+    assert back.nodes.dtype == np.float64 and back.tets.dtype == np.int64
+    assert np.array_equal(back.nodes, m.nodes) and np.array_equal(back.tets, m.tets)
+    assert np.array_equal(back.regions, m.regions) and back.region_names == m.region_names
+    assert np.array_equal(back.fibres, m.fibres)
+    assert back.node_sets.keys() == m.node_sets.keys() and back.surface_sets.keys() == m.surface_sets.keys()
+    assert np.array_equal(back.node_sets["wall"], m.node_sets["wall"])
+    assert np.array_equal(back.surface_sets["wall"], m.surface_sets["wall"])
+    assert back.meta == m.meta
+
+
+def test_mirror_is_an_orientation_keeping_reflection():
+    m = _labelled_box()
+    r = mesh_io.mirror(m)
+    assert np.array_equal(r.nodes, m.nodes * [1.0, -1.0, 1.0])
+    assert np.allclose(r.volumes(), m.volumes(), rtol=1e-14) and r.volumes().min() > 0
+    assert np.array_equal(r.fibres, m.fibres * [1.0, -1.0, 1.0])
+    # surface triangles stay outward: their area-weighted normals mirror too
+    def normals(mesh, tri):
+        p = mesh.nodes[tri]
+        return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    n, nr = normals(m, m.surface_sets["wall"]), normals(r, r.surface_sets["wall"])
+    assert np.all(n[:, 0] < 0) and np.allclose(nr, n * [1.0, -1.0, 1.0], rtol=1e-12, atol=0)
+    back = mesh_io.mirror(r)
+    assert np.array_equal(back.nodes, m.nodes) and np.array_equal(back.tets, m.tets)
+
+
+def test_write_vtu(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    m = _labelled_box()
+    mesh_io.write_vtu(m, tmp_path / "m.vtu")
+    v = meshio.read(tmp_path / "m.vtu")
+    assert np.array_equal(v.cells_dict["tetra"], m.tets)
+    assert np.array_equal(v.cell_data["region"][0], m.regions)
+    assert np.allclose(v.cell_data["radius_ratio"][0], m.quality())
+
+
+@pytest.mark.parametrize("preset", mesh_io.SHIPPED)
+def test_shipped_mesh_found_as_package_data(preset):
+    f = mesh_io.shipped(preset)
+    assert f.is_file()
+    m = mesh_io.load(preset)
+    assert m.meta["preset"] == preset and m.volumes().min() > 0
+    with pytest.raises(ValueError, match="unknown preset 'fine'; known: coarse, paper"):
+        mesh_io.shipped("fine")
