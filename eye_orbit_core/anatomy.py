@@ -165,17 +165,21 @@ class MusclePath:
         return np.vstack([self.O, self.P] + [self.at_angle(f) for f in phis])
 
 
-def muscle_paths(eye="left", centreline=False, **overrides):
-    """{muscle: MusclePath} in METRES. centreline=False: line of action on the globe (radius R);
-    True: the band's centre line (radius R + contact thickness + half the band thickness).
-    overrides: see DEFAULTS."""
-    p = parameters(**overrides)
+def paths(p, eye="left", centreline=False, scale=1e-3):
+    """{muscle: MusclePath} for parameters p (from parameters()), in metres (scale 1e-3) or in
+    millimetres (scale 1, the mesher's CAD). centreline=False: the line of action on the globe
+    (radius R); True: the band's centre line (radius R + contact thickness + half the band
+    thickness), along which the mesher lofts the band."""
     R = p["globe_radius_mm"]
     out = {}
     for n in p["muscles"]:
         d = MUSCLES[n]
-        # through mm and back, as the mesher's CAD paths (mm) are built from the same table
         O, P, I = (to_orbit(d[k], eye) * 1e3 for k in ("origin", "pulley", "insertion"))
-        r = R + (p["contact_thickness_mm"] + 0.5 * p["thickness"][n] if centreline else 0.0)
-        out[n] = MusclePath(O * 1e-3, P * 1e-3, unit(I), r * 1e-3)
+        r = R + p["contact_thickness_mm"] + 0.5 * p["thickness"][n] if centreline else R
+        out[n] = MusclePath(O * scale, P * scale, unit(I), r * scale)
     return out
+
+
+def muscle_paths(eye="left", centreline=False, **overrides):
+    """{muscle: MusclePath} in METRES (see paths()) for the anatomy DEFAULTS with overrides."""
+    return paths(parameters(**overrides), eye, centreline)

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from . import anatomy
-from .anatomy import MUSCLES, MusclePath, anterior_cone_sin_cos, to_orbit, unit
+from .anatomy import MUSCLES, anterior_cone_sin_cos, unit
 from .mesh import Mesh, TET_FACES
 from .mesh_io import mirror
 
@@ -65,18 +65,6 @@ def _params(preset, overrides):
         if not float(p[key]) > 0:
             raise ValueError(f"{key} must be > 0, got {p[key]}")
     return p
-
-
-def _band_paths_mm(p):
-    """{muscle: MusclePath} of the band centre lines (mm): on the contact shell, half a band
-    thickness out."""
-    R = p["globe_radius_mm"]
-    paths = {}
-    for n in p["muscles"]:
-        d = MUSCLES[n]
-        O, P, I = (to_orbit(d[k], "left") * 1e3 for k in ("origin", "pulley", "insertion"))
-        paths[n] = MusclePath(O, P, unit(I), R + p["contact_thickness_mm"] + 0.5 * p["thickness"][n])
-    return paths
 
 
 # ----------------------------------------------------------------------------------------------
@@ -437,7 +425,7 @@ def generate(preset="coarse", eye="left", **overrides):
     import gmsh
     p = _params(preset, overrides)
     t0 = time.perf_counter()
-    paths_mm = _band_paths_mm(p)
+    paths_mm = anatomy.paths(p, "left", centreline=True, scale=1.0)
     own = not gmsh.isInitialized()
     if own:
         gmsh.initialize(readConfigFiles=False, interruptible=False)
