@@ -714,11 +714,11 @@ def build_parser():
     rp.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")
     rp.add_argument("--tolerance", type=float, default=1e-9, help="largest allowed gaze difference, rad (default 1e-9)")
     rp.add_argument("--json", help="write the result to this JSON file")
-    rp.set_defaults(func=_offline("replay_main"))
+    rp.set_defaults(func=_offline("replay"))
     an = sub.add_parser("analyze", help="plots and a JSON summary of the movements in a bag")
     an.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")
     an.add_argument("--out", required=True, help="output directory (created)")
-    an.set_defaults(func=_offline("analyze_main"))
+    an.set_defaults(func=_offline("analysis"))
     ip = sub.add_parser("identify-pretension",
                         help="estimate rectus pretensions from a recorded trajectory (nonlinear least squares)")
     ip.add_argument("trajectory", help="CSV as `experiment saccade` writes it: t_s, yaw_rad, pitch_rad, roll_rad, "
@@ -737,11 +737,12 @@ def build_parser():
     return p
 
 
-def _offline(name):
-    """The bag tools live in eye_orbit_ros.offline (mcap readers); imported only when used."""
+def _offline(module):
+    """The command of a bag tool (eye_orbit_core.replay, .analysis), imported only when used:
+    the mcap readers and matplotlib are not needed by the other commands."""
     def run(args):
-        from eye_orbit_ros import offline
-        return getattr(offline, name)(args)
+        import importlib
+        return importlib.import_module(f"{__package__}.{module}").command(args)
     return run
 
 

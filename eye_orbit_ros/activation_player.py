@@ -10,7 +10,7 @@ published `time / rate_scale` wall seconds after the start). Exits when the sequ
 CSV: a header row with `time` (s, strictly increasing, from 0) and one column per muscle (every
 muscle of `muscle_names`, any order); values finite, in [0, 1]. `#` lines and blank lines are
 skipped. A bag gives the activation history its commands define (zero-order hold from the
-bag's resting activations at t = 0; eye_orbit_ros.offline.command_timeline).
+bag's resting activations at t = 0; eye_orbit_core.node_bag.command_timeline).
 
 Loading and validation need no ROS (rclpy is imported in main()), so they are unit-testable.
 """
@@ -92,12 +92,12 @@ def load_csv(path, muscles=DEFAULT_MUSCLES):
 
 def load_bag(path, muscles=DEFAULT_MUSCLES):
     """MCAP bag -> (times s, rows in `muscles` order): the bag's commanded activation history."""
-    from . import offline
+    from eye_orbit_core.bag import BagError, open_bag
+    from eye_orbit_core.node_bag import command_timeline, find_topics, read_commands
     try:
-        p, bag = offline.open_bag(path)
+        p, bag = open_bag(path)
         md = bag.eye_orbit()
-        found = offline.find_topics(bag.topics)
-        commands = offline.read_commands(p, found)
+        commands = read_commands(p, find_topics(bag.topics))
         if not commands:
             raise SourceError(f"{p}: no activation commands (topics ending in /activations or /activation/<muscle>)")
         bag_muscles = list(md.get("muscles") or [])
@@ -105,8 +105,8 @@ def load_bag(path, muscles=DEFAULT_MUSCLES):
         if not bag_muscles or rest is None:
             raise SourceError(f"{p}: the eye_orbit metadata lacks muscles / rest_activations, which the "
                               "per-muscle commands and the start state need")
-        ts, rows = offline.command_timeline(commands, bag_muscles, rest)
-    except offline.OfflineError as e:
+        ts, rows = command_timeline(commands, bag_muscles, rest)
+    except BagError as e:
         raise SourceError(str(e)) from None
     missing = [m for m in muscles if m not in bag_muscles]
     if missing:

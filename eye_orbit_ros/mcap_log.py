@@ -1,4 +1,4 @@
-"""The built-in MCAP recorder (``log.*`` parameters) and a bag reader that survives crashes.
+"""The built-in MCAP recorder (``log.*`` parameters).
 
 Written files follow the rosbag2 MCAP storage conventions (``rosbag2_storage_mcap``, Jazzy):
 
@@ -12,31 +12,27 @@ Written files follow the rosbag2 MCAP storage conventions (``rosbag2_storage_mca
 * a Metadata record ``eye_orbit`` (:func:`eye_orbit_metadata`).
 
 Every finished chunk is handed to the OS as soon as it is written, so after a hard kill the
-file holds the header and all complete chunks; :func:`read_bag` then reads them sequentially
-and reports that the file was truncated.
+file holds the header and all complete chunks; the reader (:mod:`eye_orbit_core.bag`, re-exported
+here for ROS-side callers) then reads them sequentially and reports that the file was truncated.
 
-No ROS install is needed: rclpy (for CDR serialization of message objects) is only imported
-when a message object, not pre-serialized bytes, is recorded.
+rclpy is imported only to CDR-serialize message objects (pre-serialized bytes need none).
 """
 
 from __future__ import annotations
 
 import functools
-import io
 import json
 import os
 import signal
-import struct
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+import yaml
 from mcap.writer import CompressionType, Writer
+
+from eye_orbit_core.bag import METADATA_NAME, BagContents, read_bag, write_rosbag2_metadata_yaml
 
 from . import msgdefs
 
@@ -52,10 +48,20 @@ __all__ = [
 ]
 
 DEFAULT_CHUNK_SIZE = 256 * 1024  # about 1 s of the node's default output: at most that is lost on kill
-METADATA_NAME = "eye_orbit"
-_INFINITE = (9223372036, 854775807)  # RMW_DURATION_INFINITE as {sec, nsec}
+_INFINITE = {"sec": 9223372036, "nsec": 854775807}  # RMW_DURATION_INFINITE
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
                 "": CompressionType.NONE}
+
+# mcap 1.3.0's Writer closes a chunk only when it outgrows chunk_size, and at finish(); it has no
+# public call that closes the open chunk (the C++ writer has closeLastChunk(); a Python
+# Writer.flush() is proposed upstream in foxglove/mcap pull request 1839, not released).
+# Recorder.flush() needs one (on pause, and for messages at t = 0 in chunks of their own, which
+# rosbags 0.10.9 would otherwise skip), so it calls the Writer's name-mangled private method.
+# Looked up at import, so that an mcap without it fails here instead of silently not flushing.
+_finalize_chunk = getattr(Writer, "_Writer__finalize_chunk", None)
+if _finalize_chunk is None:
+    raise ImportError("mcap's Writer has no _Writer__finalize_chunk, which Recorder.flush() needs to close "
+                      "a chunk; install the pinned mcap==1.3.0")
 
 
 def _package_version() -> str:
@@ -78,16 +84,14 @@ class QosProfile:
     liveliness: str = "automatic"
 
     def to_yaml(self) -> str:
-        def dur(name: str) -> str:
-            return f"  {name}:\n    sec: {_INFINITE[0]}\n    nsec: {_INFINITE[1]}\n"
-
-        return (
-            f"- history: {self.history}\n  depth: {self.depth}\n"
-            f"  reliability: {self.reliability}\n  durability: {self.durability}\n"
-            + dur("deadline") + dur("lifespan")
-            + f"  liveliness: {self.liveliness}\n" + dur("liveliness_lease_duration")
-            + "  avoid_ros_namespace_conventions: false"
-        )
+        """The ``offered_qos_profiles`` string: a YAML list of one profile, in rosbag2's key
+        order and without a final newline (as rosbag2's yaml-cpp emitter writes it). The
+        durations are separate dicts: one shared object would be dumped as a YAML anchor."""
+        profile = {"history": self.history, "depth": self.depth, "reliability": self.reliability,
+                   "durability": self.durability, "deadline": dict(_INFINITE), "lifespan": dict(_INFINITE),
+                   "liveliness": self.liveliness, "liveliness_lease_duration": dict(_INFINITE),
+                   "avoid_ros_namespace_conventions": False}
+        return yaml.safe_dump([profile], sort_keys=False).rstrip("\n")
 
 
 # what rclpy offers for the node's publishers: /clock uses rclpy's ClockQoS (best effort, depth 1)
@@ -322,9 +326,7 @@ class Recorder:
         self._acquire()
         try:
             if not self._closed:
-                finalize = getattr(self._writer, "_Writer__finalize_chunk", None)
-                if finalize is not None:
-                    finalize()
+                _finalize_chunk(self._writer)
         finally:
             self._release()
 
@@ -451,224 +453,3 @@ def _json_default(obj):
     if hasattr(obj, "tolist"):
         return obj.tolist()
     return str(obj)
-
-
-# --- reading ---------------------------------------------------------------------------
-
-
-@dataclass
-class BagContents:
-    path: Path
-    topics: dict[str, list[tuple[int, Any]]] = field(default_factory=dict)
-    types: dict[str, str] = field(default_factory=dict)  # topic -> pkg/msg/Type
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    schemas: dict[str, str] = field(default_factory=dict)  # type -> definition text
-    profile: str = ""
-    library: str = ""
-    truncated: bool = False
-    message: str = ""
-    chunks: int = 0
-
-    @property
-    def message_count(self) -> int:
-        return sum(len(v) for v in self.topics.values())
-
-    def eye_orbit(self) -> dict[str, Any]:
-        """The ``eye_orbit`` metadata record with JSON values decoded."""
-        out: dict[str, Any] = {}
-        for k, v in self.metadata.get(METADATA_NAME, {}).items():
-            try:
-                out[k] = json.loads(v) if k != "version" and k != "model_hash" else v
-            except ValueError:
-                out[k] = v
-        return out
-
-
-def _decoder_factory():
-    from mcap_ros2.decoder import DecoderFactory
-
-    return DecoderFactory()
-
-
-def _has_footer(f) -> bool:
-    try:
-        size = f.seek(0, io.SEEK_END)
-        if size < 8 + 9 + 20 + 8:
-            return False
-        f.seek(-(20 + 9 + 8), io.SEEK_END)
-        rec = next(StreamReader(f, skip_magic=True).records)
-        return isinstance(rec, Footer)
-    except (McapError, StopIteration, ValueError, OSError, EOFError, Exception):  # noqa: BLE001
-        return False
-    finally:
-        f.seek(0)
-
-
-def read_bag(path: str | os.PathLike, decode: bool = True, topics: Iterable[str] | None = None) -> BagContents:
-    """Read every message of an MCAP bag (log-time order for complete files).
-
-    ``decode=True`` gives messages decoded by mcap-ros2-support; ``False`` gives the raw CDR
-    bytes. For a file without footer (the recorder was killed) the data section is read
-    sequentially: every complete chunk is returned, ``truncated`` is True and ``message`` says
-    what was read.
-    """
-    path = Path(path)
-    want = set(topics) if topics is not None else None
-    out = BagContents(path=path)
-    with open(path, "rb") as f:
-        if _has_footer(f):
-            reader = make_reader(f, decoder_factories=[_decoder_factory()] if decode else ())
-            header = reader.get_header()
-            out.profile, out.library = header.profile, header.library
-            summary = reader.get_summary()
-            if summary is not None:
-                out.chunks = len(summary.chunk_indexes)
-                for ch in summary.channels.values():
-                    sc = summary.schemas.get(ch.schema_id)
-                    if sc is not None:
-                        out.types[ch.topic] = sc.name
-                        out.schemas[sc.name] = sc.data.decode("utf-8")
-                    out.topics.setdefault(ch.topic, [])
-            it = reader.iter_decoded_messages(topics=want, log_time_order=True) if decode else (
-                (s, c, m, m.data) for s, c, m in reader.iter_messages(topics=want, log_time_order=True))
-            for schema, channel, message, obj in it:
-                out.topics.setdefault(channel.topic, []).append((message.log_time, obj))
-                if schema is not None:
-                    out.types.setdefault(channel.topic, schema.name)
-            for md in reader.iter_metadata():
-                out.metadata[md.name] = dict(md.metadata)
-            if want is not None:
-                out.topics = {k: v for k, v in out.topics.items() if k in want}
-            out.message = f"{path.name}: complete; {out.message_count} messages on {len(out.topics)} topics"
-            return out
-        return _read_truncated(f, path, out, decode, want)
-
-
-def _read_truncated(f, path: Path, out: BagContents, decode: bool, want) -> BagContents:
-    out.truncated = True
-    factory = _decoder_factory() if decode else None
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    decoders: dict[int, Any] = {}
-    error = ""
-    ended_cleanly = False
-
-    def on_record(rec) -> None:
-        if isinstance(rec, Schema):
-            schemas[rec.id] = rec
-            out.schemas[rec.name] = rec.data.decode("utf-8", "replace")
-        elif isinstance(rec, Channel):
-            channels[rec.id] = rec
-            sc = schemas.get(rec.schema_id)
-            if sc is not None:
-                out.types[rec.topic] = sc.name
-            if want is None or rec.topic in want:
-                out.topics.setdefault(rec.topic, [])
-        elif isinstance(rec, Message):
-            ch = channels.get(rec.channel_id)
-            if ch is None or (want is not None and ch.topic not in want):
-                return
-            obj: Any = rec.data
-            if factory is not None:
-                dec = decoders.get(ch.id)
-                if dec is None:
-                    dec = factory.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
-                    decoders[ch.id] = dec
-                obj = dec(rec.data) if dec is not None else rec.data
-            out.topics.setdefault(ch.topic, []).append((rec.log_time, obj))
-        elif isinstance(rec, Metadata):
-            out.metadata[rec.name] = dict(rec.metadata)
-
-    reader = StreamReader(f, skip_magic=False, emit_chunks=True)
-    try:
-        for rec in reader.records:
-            if isinstance(rec, Chunk):
-                inner = breakup_chunk(rec, validate_crc=True)  # whole chunk or nothing
-                out.chunks += 1
-                for r in inner:
-                    on_record(r)
-            elif isinstance(rec, Footer):
-                ended_cleanly = True
-                break
-            else:
-                from mcap.records import Header as _Header
-
-                if isinstance(rec, _Header):
-                    out.profile, out.library = rec.profile, rec.library
-                on_record(rec)
-    except Exception as exc:  # noqa: BLE001 - the cut can fall anywhere
-        if isinstance(exc, (EOFError, struct.error)) or type(exc).__name__ == "EndOfFile":
-            error = "the last record is incomplete"
-        else:
-            error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    for lst in out.topics.values():
-        lst.sort(key=lambda x: x[0])
-    n = out.message_count
-    if ended_cleanly:
-        out.message = f"{path.name}: footer without trailing magic; read {n} messages from {out.chunks} chunks"
-    else:
-        out.message = (
-            f"{path.name}: file is truncated (no summary/footer; the recorder did not finish, "
-            f"e.g. it was killed); read {n} messages from {out.chunks} complete chunks"
-            + (f"; stopped where {error}" if error else "")
-        )
-    return out
-
-
-# --- rosbag2 directory metadata (for rosbags and older ros2 bag tools) -----------------------
-
-
-def write_rosbag2_metadata_yaml(mcap_path: str | os.PathLike, bag_dir: str | os.PathLike | None = None) -> Path:
-    """Write a rosbag2 ``metadata.yaml`` (version 9) describing a complete .mcap file.
-
-    The .mcap must be in ``bag_dir`` (default: its own directory). ``ros2 bag`` on Jazzy reads a
-    bare .mcap file without it; readers that only accept bag directories (``rosbags``) need it.
-    """
-    mcap_path = Path(mcap_path)
-    bag_dir = Path(bag_dir) if bag_dir is not None else mcap_path.parent
-    with open(mcap_path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    if summary is None or summary.statistics is None:
-        raise ValueError(f"{mcap_path}: no summary/statistics (truncated?)")
-    st = summary.statistics
-    lines = [
-        "rosbag2_bagfile_information:",
-        "  version: 9",
-        "  storage_identifier: mcap",
-        "  duration:",
-        f"    nanoseconds: {st.message_end_time - st.message_start_time if st.message_count else 0}",
-        "  starting_time:",
-        f"    nanoseconds_since_epoch: {st.message_start_time if st.message_count else 0}",
-        f"  message_count: {st.message_count}",
-        "  topics_with_message_count:",
-    ]
-    for cid, ch in summary.channels.items():
-        sc = summary.schemas[ch.schema_id]
-        qos = ch.metadata.get("offered_qos_profiles", "")
-        lines += [
-            "    - topic_metadata:",
-            f"        name: {json.dumps(ch.topic)}",
-            f"        type: {sc.name}",
-            f"        serialization_format: {ch.message_encoding}",
-            f"        offered_qos_profiles: {json.dumps(qos)}",
-            f"        type_description_hash: {json.dumps(ch.metadata.get('topic_type_hash', ''))}",
-            f"      message_count: {st.channel_message_counts.get(cid, 0)}",
-        ]
-    lines += [
-        "  compression_format: \"\"",
-        "  compression_mode: \"\"",
-        "  relative_file_paths:",
-        f"    - {json.dumps(mcap_path.name)}",
-        "  files:",
-        f"    - path: {json.dumps(mcap_path.name)}",
-        "      starting_time:",
-        f"        nanoseconds_since_epoch: {st.message_start_time if st.message_count else 0}",
-        "      duration:",
-        f"        nanoseconds: {st.message_end_time - st.message_start_time if st.message_count else 0}",
-        f"      message_count: {st.message_count}",
-        "  custom_data: ~",
-        "  ros_distro: jazzy",
-    ]
-    out = bag_dir / "metadata.yaml"
-    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return out

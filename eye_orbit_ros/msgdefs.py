@@ -20,13 +20,17 @@ PyPI ``ros-jazzy-*`` wheels ship them: ``.venv/share/<pkg>/msg``) and from ``sys
 .msg file cannot be found the definition is generated from the rosidl Python type support
 (``get_fields_and_field_types()``): field types and names are exact, comments and constants are
 lost (decoders do not need them).
+
+Why not the rosbags typestore's ``generate_msgdef``: it regenerates the text from parsed fields,
+so comments and the .msg layout are lost and dependencies come in visiting order, not sorted;
+for none of the node's types is it byte-identical to what rosbag2 stores. Its RIHS01 hash is
+(:func:`type_hash`).
 """
 
 from __future__ import annotations
 
 import functools
 import importlib
-import json
 import os
 import re
 import sys
@@ -175,15 +179,16 @@ def full_definition(type_name: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """RIHS01 type hash from the rosidl-generated ``.json`` next to the .msg ('' if unknown)."""
+    """RIHS01 type hash of :func:`full_definition`'s definition, computed by the rosbags typestore.
+
+    Registering the definition written into the bag (rather than taking rosbags' bundled Jazzy
+    types) makes the hash describe exactly that schema; test_mcap_log checks that it equals the
+    hash rclpy's graph introspection reports (what ``ros2 bag record`` stores) for every type
+    the node records.
+    """
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     full = normalize_type(type_name)
-    f = find_interface_file(full, ".json")
-    if f is None:
-        return ""
-    try:
-        for entry in json.loads(f.read_text(encoding="utf-8")).get("type_hashes", []):
-            if entry.get("type_name") == full:
-                return str(entry.get("hash_string", ""))
-    except (OSError, ValueError):
-        pass
-    return ""
+    store = get_typestore(Stores.EMPTY)  # a new store: builtin Time and Duration only
+    store.register(get_types_from_msg(full_definition(full), full))
+    return store.hash_rihs01(full)

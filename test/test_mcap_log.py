@@ -2,12 +2,14 @@
 readers (mcap + mcap-ros2-support, and rosbags), crash safety and cost."""
 import math
 import os
+import queue
 import shutil
 import signal
 import struct
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -26,14 +28,10 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import ColorRGBA, Float64, Float64MultiArray, MultiArrayDimension  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
+from conftest import ros_test_node  # noqa: E402
+from eye_orbit_core.bag import METADATA_NAME, read_bag, write_rosbag2_metadata_yaml  # noqa: E402
 from eye_orbit_ros import msgdefs  # noqa: E402
-from eye_orbit_ros.mcap_log import (  # noqa: E402
-    METADATA_NAME,
-    Recorder,
-    eye_orbit_metadata,
-    read_bag,
-    write_rosbag2_metadata_yaml,
-)
+from eye_orbit_ros.mcap_log import QosProfile, Recorder, eye_orbit_metadata  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 NS = "/eye_dynamics"
@@ -264,6 +262,43 @@ def test_all_standard_types_have_definitions():
     assert "float64 x\n" in msgdefs._introspected_text("geometry_msgs/msg/Vector3")
 
 
+def test_type_hashes_are_the_ones_rclpy_reports(bag):
+    """Every channel's topic_type_hash (the rosbags typestore's RIHS01 of the written
+    definition) is the hash rclpy's graph introspection reports for a publisher of that type,
+    which is what `ros2 bag record` stores."""
+    path, _ = bag
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    recorded = {summary.schemas[ch.schema_id].name: ch.metadata["topic_type_hash"]
+                for ch in summary.channels.values()}
+    assert len(recorded) == 8
+    gen = ros_test_node("type_hash_check", 203 + os.getpid() % 12)  # clear of the other tests' domains
+    rclpy, ctx, node = next(gen)
+    try:
+        for i, (type_name, got) in enumerate(sorted(recorded.items())):
+            topic = f"/type_hash_check/t{i}"
+            node.create_publisher(msgdefs.message_class(type_name), topic, 1)
+            (info,) = [e for e in node.get_publishers_info_by_topic(topic) if e.node_name == "type_hash_check"]
+            assert got == str(info.topic_type_hash), type_name
+    finally:
+        next(gen, None)
+
+
+def test_qos_profile_string_is_rosbag2s():
+    """offered_qos_profiles as rosbag2 (metadata version 9) writes it, and as rosbags parses it."""
+    from rosbags.rosbag2.metadata import parse_qos
+
+    text = QosProfile(depth=1, reliability="best_effort").to_yaml()
+    assert text == (
+        "- history: keep_last\n  depth: 1\n  reliability: best_effort\n  durability: volatile\n"
+        "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
+        "  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: automatic\n"
+        "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
+        "  avoid_ros_namespace_conventions: false")
+    (q,) = parse_qos(text)
+    assert q.reliability.name == "BEST_EFFORT" and q.depth == 1 and q.history.name == "KEEP_LAST"
+
+
 def test_raw_bytes_and_api_edges(tmp_path):
     from rclpy.serialization import serialize_message
 
@@ -351,7 +386,41 @@ CHILD = textwrap.dedent("""
             print("ready", rec.message_count, flush=True)
         if k > 300:
             time.sleep(0.001)
+            if k % 20 == 0:
+                print("at", k, flush=True)
 """)
+
+
+class _Lines:
+    """A child's stdout lines (split into words), read by a thread so that waiting for one can
+    time out."""
+
+    def __init__(self, p):
+        self._p, self._q = p, queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self._p.stdout:
+            self._q.put(line.split())
+        self._q.put(None)
+
+    def wait_for(self, accept, what, timeout=60.0):
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                words = self._q.get(timeout=max(0.0, end - time.monotonic()))
+            except queue.Empty:
+                pytest.fail(f"the child did not report {what} within {timeout} s")
+            if words is None:
+                pytest.fail(f"the child ended before it reported {what}: {_stderr(self._p, 10)}")
+            if accept(words):
+                return words
+
+
+def _stderr(p, timeout):
+    """The child's stderr once it has ended (its stdout is read by _Lines)."""
+    p.wait(timeout=timeout)
+    return p.stderr.read()
 
 
 def _run_child(tmp_path, mode):
@@ -361,16 +430,17 @@ def _run_child(tmp_path, mode):
     p = subprocess.Popen([sys.executable, str(script), str(out), mode], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True,
                          cwd=str(REPO))
-    line = p.stdout.readline().split()
-    assert line and line[0] == "ready", line
-    time.sleep(0.3)  # a few more chunks, and an open one
-    return p, out, int(line[1])
+    lines = _Lines(p)
+    ready = lines.wait_for(lambda w: w[0] == "ready", "ready")
+    # a few more chunks, and an open one: 40 steps (280 messages) after the flush
+    lines.wait_for(lambda w: w[0] == "at" and int(w[1]) >= 340, "step 340")
+    return p, out, int(ready[1]), lines
 
 
 def test_sigkill_mid_run(tmp_path):
-    p, out, n_ready = _run_child(tmp_path, "plain")
+    p, out, n_ready, _ = _run_child(tmp_path, "plain")
     p.kill()
-    p.communicate(timeout=10)
+    p.wait(timeout=10)
     b = read_bag(out)
     assert b.truncated, b.message
     assert b.message_count >= n_ready
@@ -382,9 +452,9 @@ def test_sigkill_mid_run(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_leaves_complete_bag(tmp_path, sig):
-    p, out, n_ready = _run_child(tmp_path, "handlers")
+    p, out, n_ready, _ = _run_child(tmp_path, "handlers")
     p.send_signal(sig)
-    _, err = p.communicate(timeout=20)
+    err = _stderr(p, 20)
     # the signal still ends the process: default action for SIGTERM, KeyboardInterrupt for SIGINT
     # (an unhandled KeyboardInterrupt also ends Python with -SIGINT)
     assert p.returncode == -sig, err
@@ -398,12 +468,14 @@ def test_signal_leaves_complete_bag(tmp_path, sig):
 def test_an_ignored_sigint_stays_ignored(tmp_path):
     """A process that ignores SIGINT (a background job) keeps recording through one; SIGTERM
     still closes the bag and ends it."""
-    p, out, n_ready = _run_child(tmp_path, "ignored")
+    p, out, n_ready, lines = _run_child(tmp_path, "ignored")
     p.send_signal(signal.SIGINT)
-    time.sleep(0.3)
-    assert p.poll() is None, p.communicate()[1]
+    # the child has handled the signal once it has written again after it; two reports more
+    at = int(lines.wait_for(lambda w: w[0] == "at", "a step after SIGINT")[1])
+    lines.wait_for(lambda w: w[0] == "at" and int(w[1]) > at, "a second step after SIGINT")
+    assert p.poll() is None
     p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=20)
+    err = _stderr(p, 20)
     assert p.returncode == -signal.SIGTERM, err
     b = read_bag(out)
     assert not b.truncated, b.message
@@ -445,7 +517,9 @@ def test_signal_during_record_is_deferred(tmp_path):
         assert rec.closed and calls == [signal.SIGUSR1]
         assert signal.getsignal(signal.SIGUSR1) != rec._on_signal
         os.kill(os.getpid(), signal.SIGUSR1)  # handled by the restored previous handler
-        time.sleep(0.05)
+        end = time.monotonic() + 10.0  # Python runs it on this thread between bytecodes
+        while len(calls) < 2 and time.monotonic() < end:
+            time.sleep(0.001)
         assert calls == [signal.SIGUSR1, signal.SIGUSR1]
         b = read_bag(rec.path)
         assert not b.truncated and len(b.topics["/clock"]) == 1
