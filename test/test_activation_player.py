@@ -7,6 +7,7 @@ is missing, failed in CI (as test/test_packaging.py). This module uses its own R
 import os
 import signal
 import subprocess
+import threading
 import time
 
 import pytest
@@ -213,21 +214,52 @@ def test_player_bad_csv_exits_2_naming_row_and_column(tmp_path):
     assert proc.returncode == 2 and "clock must be 'sim' or 'wall'" in err, out + err
 
 
+class _Stderr:
+    """A running process's stderr lines (its ROS log), read by a thread so that a test can wait
+    for a line with a timeout."""
+
+    def __init__(self, proc):
+        self.proc, self.lines, self._eof, self._cv = proc, [], False, threading.Condition()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        for line in self.proc.stderr:
+            with self._cv:
+                self.lines.append(line)
+                self._cv.notify_all()
+        with self._cv:
+            self._eof = True
+            self._cv.notify_all()
+
+    def wait_for(self, text, timeout):
+        def seen():
+            return any(text in ln for ln in self.lines)
+        with self._cv:
+            self._cv.wait_for(lambda: seen() or self._eof, timeout=timeout)
+            if not seen():
+                pytest.fail(f"no log line with {text!r} within {timeout} s:\n{''.join(self.lines)}")
+
+    def finish(self, timeout):
+        """(stdout, stderr) once the process has ended."""
+        self.proc.wait(timeout=timeout)
+        self._thread.join(timeout=10)
+        return self.proc.stdout.read(), "".join(self.lines)
+
+
 def test_player_sigint_is_quiet(tmp_path):
     _require_exe()
     csv_path = write_csv(tmp_path / "rows.csv")
-    proc = _start(f"source:={csv_path}", "clock:=sim", "topic:=/player_test/nobody")  # waits for a subscriber
-    time.sleep(3.0)
-    assert proc.poll() is None
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out + err
-    assert "Traceback" not in err and "KeyboardInterrupt" not in err
-    proc = _start(f"source:={csv_path}", "clock:=sim", "topic:=/player_test/nobody")
-    time.sleep(3.0)
-    proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0 and "Traceback" not in err, out + err
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        proc = _start(f"source:={csv_path}", "clock:=sim", "topic:=/player_test/nobody")  # waits for a subscriber
+        err = _Stderr(proc)
+        err.wait_for("waiting for 1 subscriber(s) on /player_test/nobody", timeout=60)  # its handlers are set
+        assert proc.poll() is None
+        proc.send_signal(sig)
+        out, text = err.finish(timeout=30)
+        assert proc.returncode == 0, out + text
+        assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+        assert f"interrupted ({sig.name})" in text, text
 
 
 def test_player_loop_repeats_until_signalled(ros, tmp_path):

@@ -364,6 +364,18 @@ def test_truncated_copy(bag, tmp_path):
     print("\n" + b.message)
 
 
+def test_damaged_footer_keeps_every_message(bag, tmp_path):
+    """A file cut inside its footer: the data section is whole, so every message is read (in
+    file order up to DataEnd) and the message says what is damaged."""
+    path, _ = bag
+    cut = tmp_path / "nofooter.mcap"
+    cut.write_bytes(path.read_bytes()[:-20])
+    b = read_bag(cut)
+    assert b.truncated and "data section is complete but the summary or footer is damaged" in b.message, b.message
+    assert_topics_equal(expected(N), b.topics, "footer cut")
+    assert b.metadata[METADATA_NAME] == META
+
+
 CHILD = textwrap.dedent("""
     import sys, time, signal
     sys.path.insert(0, {test_dir!r})

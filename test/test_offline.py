@@ -22,9 +22,11 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
 
 from eye_orbit_core import cli  # noqa: E402
+from eye_orbit_core.bag import BagError, read_bag  # noqa: E402
+from eye_orbit_core.node_bag import command_timeline  # noqa: E402
+from eye_orbit_core.replay import quaternion_angle  # noqa: E402
 from eye_orbit_core.simulation import Simulation  # noqa: E402
-from eye_orbit_ros import offline  # noqa: E402
-from eye_orbit_ros.mcap_log import Recorder, eye_orbit_metadata, read_bag  # noqa: E402
+from eye_orbit_ros.mcap_log import Recorder, eye_orbit_metadata  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 P = "/eye_dynamics"
@@ -280,14 +282,16 @@ def test_quaternion_angle():
     from eye_orbit_core.gaze import fick_matrix
     R1, R2 = fick_matrix(0.1, -0.05, 0.02), fick_matrix(0.1 + 3e-10, -0.05, 0.02)
     q1, q2 = quaternion(R1), quaternion(R2)
-    assert offline.quaternion_angle(q1, q2)[0] == pytest.approx(3e-10, rel=1e-3)
-    assert offline.quaternion_angle(q1, -q1)[0] == 0.0  # q and -q are the same rotation
+    assert quaternion_angle(q1, q2)[0] == pytest.approx(3e-10, rel=1e-3)
+    assert quaternion_angle(q1, -q1)[0] == 0.0  # q and -q are the same rotation
 
 
 def test_command_timeline_order():
     cmds = [(0, None, [0.1, 0.2]), (5, None, [0.3, 0.4]), (5, "A", 0.9), (7, "B", 0.5)]
-    ts, rows = offline.command_timeline(cmds, ["A", "B"], [0.0, 0.0])
+    ts, rows = command_timeline(cmds, ["A", "B"], [0.0, 0.0])
     assert ts.tolist() == [0, 5, 7]
     assert rows.tolist() == [[0.1, 0.2], [0.9, 0.4], [0.9, 0.5]]
-    with pytest.raises(offline.OfflineError, match="3 values for 2 muscles"):
-        offline.command_timeline([(1, None, [0, 0, 0])], ["A", "B"], [0, 0])
+    with pytest.raises(BagError, match="3 values for 2 muscles"):
+        command_timeline([(1, None, [0, 0, 0])], ["A", "B"], [0, 0])
+    with pytest.raises(BagError, match="unknown muscle 'C'"):
+        command_timeline([(1, "C", 0.2)], ["A", "B"], [0, 0])
