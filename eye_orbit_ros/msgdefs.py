@@ -24,7 +24,7 @@ lost (decoders do not need them).
 Why not the rosbags typestore's ``generate_msgdef``: it regenerates the text from parsed fields,
 so comments and the .msg layout are lost and dependencies come in visiting order, not sorted;
 for none of the node's types is it byte-identical to what rosbag2 stores. Its RIHS01 hash is
-(:func:`type_hash`).
+identical to rclpy's for every one of them, so :func:`type_hash` uses it.
 """
 
 from __future__ import annotations
