@@ -258,6 +258,21 @@ def test_analyze(bag, tmp_path, capsys):
     assert "1 movement" in text and "left" in text
 
 
+def test_bag_tools_need_no_ros(tmp_path):
+    """`eye-orbit analyze` and replay's bag reading (of the shipped seed bag) run in a process
+    that never imports rclpy or eye_orbit_ros (the core does not depend on the ROS layer)."""
+    bag = ROOT / "bags" / "saccade_paper_ramp_seed_coarse.mcap"
+    code = ("import sys, json\n"
+            "from eye_orbit_core import bag, cli, node_bag, replay\n"
+            f"assert cli.main(['analyze', {str(bag)!r}, '--out', {str(tmp_path / 'an')!r}]) == 0\n"
+            f"_, b = bag.open_bag({str(bag)!r})\n"
+            f"assert node_bag.read_commands(b.path, node_bag.find_topics(b.topics))\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'eye_orbit_ros'))))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=str(ROOT))
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert json.loads(p.stdout.strip().splitlines()[-1]) == []
+
+
 def test_analyze_truncated(truncated, tmp_path, capsys):
     out = tmp_path / "an"
     assert run_cli("analyze", truncated, "--out", out) == 0
