@@ -1,11 +1,11 @@
-# eye-orbit: `make demo`, `make test`, `make bench`. Each first runs scripts/setup.sh,
-# which is idempotent (about 1 s when nothing changed).
+# eye-orbit: `make demo`, `make test`, `make test-fast`, `make bench`. Each first runs
+# scripts/setup.sh, which is idempotent (about 1 s when nothing changed).
 SHELL := /bin/bash
 VENV  := .venv
 PY    := $(VENV)/bin/python
 ARGS  ?=
 
-.PHONY: setup demo test bench clean distclean
+.PHONY: setup demo test test-fast bench clean distclean
 
 setup:
 	bash scripts/setup.sh
@@ -14,8 +14,13 @@ setup:
 demo: setup
 	$(PY) -m eye_orbit_ros.demo $(ARGS)
 
+# everything (what CI runs, through .ci/run); test tiers and markers: docs/testing.md
 test: setup
 	$(PY) -m pytest -q test $(ARGS)
+
+# the inner loop: unit and verification tests, no tests marked slow (under 3 minutes on 2 cores)
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow" test $(ARGS)
 
 bench: setup
 	@set -e; shopt -s nullglob; found=0; \

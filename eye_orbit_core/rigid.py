@@ -7,6 +7,7 @@ Velocities are the centre velocity and the body-frame angular velocity Omega.
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 def hat(w):
@@ -35,11 +36,11 @@ def log_so3(R):
 
 
 def quaternion(R):
-    """Unit quaternion (x, y, z, w) of a rotation matrix, w >= 0."""
-    phi = log_so3(R)
-    th = np.linalg.norm(phi)
-    axis = phi / th if th > 0 else np.array([1.0, 0.0, 0.0])
-    return np.concatenate([np.sin(th / 2) * axis, [np.cos(th / 2)]])
+    """Unit quaternion (x, y, z, w) of a rotation matrix, w >= 0 (at w = 0 the first nonzero
+    component is positive). scipy's from_matrix takes the largest of the four squared
+    components first (Shepperd/Markley), so it is accurate to rounding at every angle; going
+    through the arccos of the trace loses digits near pi."""
+    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat(canonical=True)
 
 
 @dataclass

@@ -1,6 +1,8 @@
 """Shared helpers of the tests (closed forms, finite differences, small problems, the
-installed ROS executables)."""
+installed ROS executables), the tests' own rest cache, and the test tiers (docs/testing.md)."""
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -98,3 +100,42 @@ def ros_test_node(name, domain):
     yield rclpy, ctx, node
     node.destroy_node()
     rclpy.shutdown(context=ctx)
+
+
+# ---------------------------------------------------------------- the tests' own cache
+
+def pytest_configure(config):
+    """Point EYE_ORBIT_CACHE at a fresh directory for the whole session, before collection, so
+    no test reads or writes the user's ~/.cache/eye_orbit (its run time and results would
+    depend on what is cached there). Subprocesses (nodes, the demo) inherit the variable.
+    Numba's compiled kernels are cached elsewhere (__pycache__) and are not affected."""
+    config._eye_orbit_cache = (os.environ.get("EYE_ORBIT_CACHE"), tempfile.mkdtemp(prefix="eye_orbit_cache-"))
+    os.environ["EYE_ORBIT_CACHE"] = config._eye_orbit_cache[1]
+
+
+def pytest_unconfigure(config):
+    saved, made = getattr(config, "_eye_orbit_cache", (None, None))
+    if made is None:
+        return
+    shutil.rmtree(made, ignore_errors=True)
+    if saved is None:
+        os.environ.pop("EYE_ORBIT_CACHE", None)
+    else:
+        os.environ["EYE_ORBIT_CACHE"] = saved
+
+
+@pytest.fixture(scope="session")
+def warm_rest_cache():
+    """Build a model's resting equilibrium into the session's cache once: returns
+    warm(model="coarse", parameter_set="calibrated", eye="left") -> the cached rest file.
+    Tests that start nodes use it so their start-up time does not depend on test order."""
+    from eye_orbit_core.simulation import Simulation, cache_dir
+    done = {}
+
+    def warm(model="coarse", parameter_set="calibrated", eye="left"):
+        key = (model, parameter_set, eye)
+        if key not in done:
+            done[key] = cache_dir() / f"rest-{Simulation(model, parameter_set, eye=eye).model_hash}.npz"
+            assert done[key].is_file(), f"building {key} left no rest cache at {done[key]}"
+        return done[key]
+    return warm

@@ -1,27 +1,77 @@
 """The README's run command end to end (eye_orbit_ros/demo.py: saccade_generator and
 eye_dynamics as separate processes through the installed executables, the bag analysed). The
-paper's ramp on the seed set needs no planning, so this is the quick variant of `make demo`."""
+paper's ramp on the seed set needs no planning, so this is the quick variant of `make demo`;
+it is the command that recorded bags/saccade_paper_ramp_seed_coarse.mcap (docs/validation.md:
+15.89 deg right in 17 ms, landing at yaw -16.0 deg).
+
+What the demo must do: leave one complete bag, analyse it into one saccade toward the nose
+that lands where the shipped recording landed, and the bag must replay through the core to
+exactly its logged gaze (0 rad: recorded and replayed on this machine, in this session).
+Machine speed (the real-time factor reached) is not asserted."""
+import json
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from conftest import INSTALLED, require_installed
+from eye_orbit_ros import offline
+from eye_orbit_ros.mcap_log import read_bag
 
 ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "bags" / "saccade_paper_ramp_seed_coarse.mcap"
+# a command can reach the node a step earlier or later than in the shipped recording (DDS
+# delivery against the node's stepping), which moves the landing by far less than this
+LANDING_TOLERANCE_DEG = 0.5
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 
-def test_demo_runs_the_node_and_summarises_the_bag(tmp_path):
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
     require_installed(INSTALLED / "eye_dynamics")
-    out = tmp_path / "demo"
+    out = tmp_path_factory.mktemp("demo")
     p = subprocess.run([sys.executable, "-m", "eye_orbit_ros.demo", "--out", str(out), "--parameter-set", "seed",
                         "--mode", "paper_ramp", "--timeout", "900"],
                        capture_output=True, text=True, timeout=1200, cwd=ROOT)
     text = p.stdout + p.stderr
     assert p.returncode == 0, text[-3000:]
-    assert "=== eye-orbit demo summary ===" in text and "Traceback" not in text
-    summary = text[text.index("=== eye-orbit demo summary ==="):]
-    assert "saccade 1:" in summary and " deg right" in summary, summary
-    assert "saccade 2:" not in summary
-    assert "real-time factor: target 1, measured 0." in summary
     bags = list(out.glob("*.mcap"))
-    assert len(bags) == 1 and (out / bags[0].stem / "summary.json").is_file()
+    assert len(bags) == 1, f"expected one bag in {out}, found {bags}\n{text[-3000:]}"
+    return bags[0], out / bags[0].stem, text
+
+
+def test_demo_leaves_a_complete_bag_of_its_run(demo_run):
+    bag_path, _, text = demo_run
+    assert "Traceback" not in text, text[-3000:]
+    assert "=== eye-orbit demo summary ===" in text, text[-3000:]
+    summary = text[text.index("=== eye-orbit demo summary ==="):]
+    assert "saccade 1:" in summary and "saccade 2:" not in summary, summary
+    bag = read_bag(bag_path)
+    assert not bag.truncated, bag.message
+    md = bag.eye_orbit()
+    assert (md["model"], md["parameter_set"]) == ("coarse", "seed")
+    for topic in ("/eye_dynamics/gaze", "/eye_dynamics/joint_states", "/eye_dynamics/activations"):
+        assert bag.topics.get(topic), f"{topic} missing from the demo's bag"
+
+
+def test_demo_analysis_finds_the_ramps_saccade_and_its_landing(demo_run):
+    _, analysis, _ = demo_run
+    summary = json.loads((analysis / "summary.json").read_text())
+    assert (analysis / "gaze_angles.png").is_file()
+    assert len(summary["movements"]) == 1, summary["movements"]
+    (m,) = summary["movements"]
+    (ref,) = offline.analyze(SHIPPED, analysis.parent / "shipped", log=lambda s: None)["movements"]
+    assert m["direction"] == "right"  # toward the nose of the left eye: the MR's ramp
+    assert m["peak_force_N"]["MR"] > m["peak_force_N"]["LR"]
+    assert abs(m["end_yaw_pitch_deg"][0] - ref["end_yaw_pitch_deg"][0]) < LANDING_TOLERANCE_DEG, (m, ref)
+    assert abs(m["amplitude_deg"] - ref["amplitude_deg"]) < LANDING_TOLERANCE_DEG, (m, ref)
+
+
+def test_demo_bag_replays_to_its_logged_gaze_exactly(demo_run):
+    """Replay on the machine that recorded the bag reproduces it bit for bit."""
+    bag_path, _, _ = demo_run
+    r = offline.replay(bag_path, tolerance=0.0, log=lambda s: None)
+    assert r["samples"] > 100 and r["commands_applied"] > 0, r
+    assert r["max_difference_rad"] == 0.0, r

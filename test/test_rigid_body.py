@@ -94,6 +94,15 @@ def test_hat_is_cross_product(rng):
     assert np.allclose(hat(w).T, -hat(w))
 
 
+def rotation_of_quaternion(q):
+    """Rotation matrix of a unit quaternion (x, y, z, w): polynomial in q, no trigonometry, so
+    it is exact to rounding at every angle (the reference for quaternion())."""
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
 def test_quaternion(rng):
     for _ in range(20):
         n = random_unit(rng)
@@ -101,7 +110,32 @@ def test_quaternion(rng):
         q = quaternion(exp_so3(th * n))
         assert abs(np.linalg.norm(q) - 1) < 1e-14 and q[3] >= 0
         assert np.allclose(q, np.concatenate([np.sin(th / 2) * n, [np.cos(th / 2)]]), atol=1e-10)
-    assert np.allclose(quaternion(np.eye(3)), [0, 0, 0, 1])
+    assert np.array_equal(quaternion(np.eye(3)), [0, 0, 0, 1])
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-8, 1e-6, 1e-3, 1.0, np.pi - 1e-3, np.pi - 1e-6,
+                                   np.pi - 1e-8, np.pi])
+def test_quaternion_is_accurate_to_rounding_near_0_and_pi(angle, rng):
+    """Every component to a few ulps of the quaternion the matrix was built from. The former
+    method (through the arccos of the trace) was accurate near 0 but erred by 3.6e-10 at
+    pi - 1e-3 and 7e-5 at pi - 1e-6, and at pi it had no axis."""
+    for axis in [np.array([1.0, 0, 0]), np.array([0, 0, 1.0])] + [random_unit(rng) for _ in range(20)]:
+        ref = np.concatenate([np.sin(angle / 2) * axis, [np.cos(angle / 2)]])
+        ref /= np.linalg.norm(ref)
+        q = quaternion(rotation_of_quaternion(ref))
+        assert q[3] >= 0 and abs(np.linalg.norm(q) - 1) < 4e-16
+        err = min(np.abs(q - ref).max(), np.abs(q + ref).max())  # q and -q are one rotation (at pi)
+        assert err < 2e-15, f"angle {angle}, axis {axis}: {q} vs {ref} (error {err:.1e})"
+
+
+def test_quaternion_sign_is_canonical():
+    """w >= 0; at w = 0 (a half turn) the first nonzero component is positive, so a half turn
+    has one quaternion whatever rounding put into the matrix."""
+    for axis in ([0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [-0.6, 0.0, 0.8]):
+        q = quaternion(rotation_of_quaternion(np.array(axis + [0.0])))
+        assert q[3] == 0.0 and q[np.flatnonzero(q)[0]] > 0
+        assert np.allclose(np.abs(q[:3]), np.abs(axis), atol=1e-15)
+    assert quaternion(exp_so3([0.0, 0.0, -0.3]))[3] > 0
 
 
 def test_rigid_body_validation():

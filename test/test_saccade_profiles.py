@@ -56,8 +56,11 @@ def test_agonists_follow_the_orbit_frame():
         agonist_antagonist("forward")
 
 
-def test_main_sequence_duration():
-    assert main_sequence_duration(10.0) == pytest.approx(0.043)
+def test_main_sequence_duration_is_carpenters_line_in_seconds():
+    """reference_values.yaml main_sequence_shape: about 2.2 ms/deg x A + 21 ms; element-wise
+    on arrays (the main-sequence plot passes its amplitude axis)."""
+    a = np.array([5.0, 10.0, 14.0, 30.0])
+    assert np.allclose(main_sequence_duration(a), (2.2 * a + 21.0) * 1e-3, rtol=1e-12)
 
 
 def test_movement_metrics_of_a_minimum_jerk_saccade():
