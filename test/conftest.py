@@ -139,3 +139,58 @@ def warm_rest_cache():
             assert done[key].is_file(), f"building {key} left no rest cache at {done[key]}"
         return done[key]
     return warm
+
+
+# ---------------------------------------------------------------- test tiers (docs/testing.md)
+# `make test-fast` runs -m "not slow". A module of its own can say `pytestmark = pytest.mark.slow`;
+# these lists assign the tier of modules and tests without editing them. The figures are CPU
+# seconds of a module run alone with a cold cache, measured on 2 cores (docs/testing.md).
+
+SLOW_MODULES = {
+    "test_ros_node.py": "the eye_dynamics node as a process, driven over DDS",
+    "test_saccade_generator.py": "saccade_generator as a process; plans on the coarse model",
+    "test_saccade_planner.py": "pulse searches on the coarse model",
+    "test_experiments.py": "experiments on the coarse model",
+    "test_main_sequence.py": "planned saccades on the coarse model",
+    "test_offline.py": "bags recorded from coarse-model runs, replayed",
+    "test_identify_pretension.py": "forward runs of the coarse model inside a least-squares fit",
+    "test_eye_mesh.py": "meshes the eye with gmsh (minutes)",
+}
+
+SLOW_TESTS = {
+    "test_eye_model.py::test_rest_reaches_pretension_at_primary_gaze": "resting equilibrium of the coarse model",
+    "test_eye_model.py::test_forced_duction_within_collins_1981": "static solves of the coarse model",
+    "test_eye_model.py::test_experiment_cli_writes_json": "the forced-duction experiment as a process",
+    "test_uniaxial_fe.py::test_single_tet_reproduces_uniaxial_law": "200 load steps at kappa 1e7 per case",
+    "test_uniaxial_fe.py::test_single_tet_compressibility_error_scales_with_one_over_kappa": "two penalty solves",
+    "test_activation_player.py::test_player_wall_clock_publishes_rows_in_order": "the installed executable",
+    "test_activation_player.py::test_player_sim_clock_waits_for_clock": "the installed executable",
+    "test_activation_player.py::test_player_bad_csv_exits_2_naming_row_and_column": "the installed executable",
+    "test_activation_player.py::test_player_sigint_is_quiet": "the installed executable",
+    "test_activation_player.py::test_player_loop_repeats_until_signalled": "the installed executable",
+    "test_mcap_log.py::test_sigkill_mid_run": "a recording child process",
+    "test_mcap_log.py::test_signal_leaves_complete_bag": "a recording child process per signal",
+    "test_mcap_log.py::test_an_ignored_sigint_stays_ignored": "a recording child process",
+}
+
+# modules that need ROS 2 (rclpy or the colcon-installed executables): `-m "not ros"` leaves them out
+ROS_MODULES = {"test_ros_node.py", "test_demo.py", "test_saccade_generator.py", "test_activation_player.py",
+               "test_mcap_log.py", "test_offline.py"}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
+def pytest_collection_modifyitems(config, items):
+    modules = {}
+    for item in items:
+        module = item.path.name
+        modules[module] = getattr(item, "module", None)
+        if module in SLOW_MODULES or f"{module}::{item.originalname}" in SLOW_TESTS \
+                or f"{module}::{item.name}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+        if module in ROS_MODULES:
+            item.add_marker(pytest.mark.ros)
+    # a listed test whose module was collected but defines no such function was renamed
+    stale = [n for n in SLOW_TESTS if n.split("::")[0] in modules
+             and not hasattr(modules[n.split("::")[0]], n.split("::")[1].split("[")[0])]
+    if stale:
+        raise pytest.UsageError(f"test/conftest.py SLOW_TESTS names tests that do not exist (renamed?): {stale}")

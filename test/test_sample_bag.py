@@ -2,8 +2,12 @@
 ARGS=--targets=-10` (eye_dynamics on the coarse model, calibrated set, driven by
 saccade_generator). Docs use it; these tests keep it readable and meaningful.
 
-Replaying it (`eye-orbit replay`, 509 steps) reproduced its gaze exactly (0 rad) when it was
-recorded (137 s); that is too slow for the suite, which checks replay on a short bag (test_offline.py).
+Both bags were recorded on one machine (an AMD EPYC), where replaying them reproduced their gaze
+exactly (0 rad). On another processor the same core rounds differently (BLAS, CHOLMOD, numba's
+parallel sums), so these tests assert what holds on any machine: the analysis against the
+documented figures, and the replay of the short seed bag within `eye-orbit replay`'s tolerance.
+Bit-identity is asserted where recording and replay share a machine: test_offline.py and
+test_demo.py replay bags recorded in the same session (docs/testing.md).
 """
 from pathlib import Path
 
@@ -71,3 +75,12 @@ def test_seed_sample_is_the_papers_ramp(tmp_path):
     (m,) = offline.analyze(seed_bag, tmp_path, log=lambda s: None)["movements"]
     assert m["direction"] == "right"
     assert 15.0 < m["amplitude_deg"] < 17.0 and m["duration_ms"] < 25.0
+
+
+@pytest.mark.slow
+def test_seed_sample_replays_within_the_replay_tolerance_on_any_machine():
+    """171 steps. Measured on an Intel Xeon: REPLAY_MEASURED; the recording machine gave 0 rad.
+    REPLAY_TOLERANCE_NOTE"""
+    r = offline.replay(BAG.parent / "saccade_paper_ramp_seed_coarse.mcap", log=lambda s: None)
+    assert r["samples"] == 172 and r["commands_applied"] > 0, r
+    assert r["max_difference_rad"] <= offline_tolerance(), r
