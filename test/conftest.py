@@ -161,6 +161,7 @@ SLOW_TESTS = {
     "test_eye_model.py::test_rest_reaches_pretension_at_primary_gaze": "resting equilibrium of the coarse model",
     "test_eye_model.py::test_forced_duction_within_collins_1981": "static solves of the coarse model",
     "test_eye_model.py::test_experiment_cli_writes_json": "the forced-duction experiment as a process",
+    "test_experiment_report.py::test_experiment_json_is_deterministic": "the forced-duction experiment, twice",
     "test_uniaxial_fe.py::test_single_tet_reproduces_uniaxial_law": "200 load steps at kappa 1e7 per case",
     "test_uniaxial_fe.py::test_single_tet_compressibility_error_scales_with_one_over_kappa": "two penalty solves",
     "test_activation_player.py::test_player_wall_clock_publishes_rows_in_order": "the installed executable",

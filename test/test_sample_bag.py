@@ -83,4 +83,4 @@ def test_seed_sample_replays_within_the_replay_tolerance_on_any_machine():
     REPLAY_TOLERANCE_NOTE"""
     r = offline.replay(BAG.parent / "saccade_paper_ramp_seed_coarse.mcap", log=lambda s: None)
     assert r["samples"] == 172 and r["commands_applied"] > 0, r
-    assert r["max_difference_rad"] <= offline_tolerance(), r
+    assert r["tolerance_rad"] == 1e-9 and r["passed"], r
