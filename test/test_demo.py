@@ -29,8 +29,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 
 @pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
+def demo_run(tmp_path_factory, warm_rest_cache):
     require_installed(INSTALLED / "eye_dynamics")
+    warm_rest_cache("coarse", "seed")  # the processes read the rest; the demo's time-out is for the run
     out = tmp_path_factory.mktemp("demo")
     p = subprocess.run([sys.executable, "-m", "eye_orbit_ros.demo", "--out", str(out), "--parameter-set", "seed",
                         "--mode", "paper_ramp", "--timeout", "900"],
