@@ -143,8 +143,8 @@ def warm_rest_cache():
 
 # ---------------------------------------------------------------- test tiers (docs/testing.md)
 # `make test-fast` runs -m "not slow". A module of its own can say `pytestmark = pytest.mark.slow`;
-# these lists assign the tier of modules and tests without editing them. The figures are CPU
-# seconds of a module run alone with a cold cache, measured on 2 cores (docs/testing.md).
+# these lists assign the tier of modules and tests without editing them (measurements:
+# docs/testing.md).
 
 SLOW_MODULES = {
     "test_ros_node.py": "the eye_dynamics node as a process, driven over DDS",
@@ -162,6 +162,8 @@ SLOW_TESTS = {
     "test_eye_model.py::test_forced_duction_within_collins_1981": "static solves of the coarse model",
     "test_eye_model.py::test_experiment_cli_writes_json": "the forced-duction experiment as a process",
     "test_experiment_report.py::test_experiment_json_is_deterministic": "the forced-duction experiment, twice",
+    "test_newton_dynamics.py::test_energy_conserved_with_rho_inf_1_and_drift_is_h2": "150 steps of a nonlinear beam, ~28 s CPU",
+    "test_modified_newton.py::test_same_trajectory_fewer_factorizations": "two plate runs, ~17 s CPU",
     "test_uniaxial_fe.py::test_single_tet_reproduces_uniaxial_law": "200 load steps at kappa 1e7 per case",
     "test_uniaxial_fe.py::test_single_tet_compressibility_error_scales_with_one_over_kappa": "two penalty solves",
     "test_activation_player.py::test_player_wall_clock_publishes_rows_in_order": "the installed executable",
