@@ -1,6 +1,8 @@
 """Shared helpers of the tests (closed forms, finite differences, small problems, the
-installed ROS executables)."""
+installed ROS executables), the tests' own rest cache, and the test tiers (docs/testing.md)."""
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -98,3 +100,100 @@ def ros_test_node(name, domain):
     yield rclpy, ctx, node
     node.destroy_node()
     rclpy.shutdown(context=ctx)
+
+
+# ---------------------------------------------------------------- the tests' own cache
+
+def pytest_configure(config):
+    """Point EYE_ORBIT_CACHE at a fresh directory for the whole session, before collection, so
+    no test reads or writes the user's ~/.cache/eye_orbit (its run time and results would
+    depend on what is cached there). Subprocesses (nodes, the demo) inherit the variable.
+    Numba's compiled kernels are cached elsewhere (__pycache__) and are not affected."""
+    config._eye_orbit_cache = (os.environ.get("EYE_ORBIT_CACHE"), tempfile.mkdtemp(prefix="eye_orbit_cache-"))
+    os.environ["EYE_ORBIT_CACHE"] = config._eye_orbit_cache[1]
+
+
+def pytest_unconfigure(config):
+    saved, made = getattr(config, "_eye_orbit_cache", (None, None))
+    if made is None:
+        return
+    shutil.rmtree(made, ignore_errors=True)
+    if saved is None:
+        os.environ.pop("EYE_ORBIT_CACHE", None)
+    else:
+        os.environ["EYE_ORBIT_CACHE"] = saved
+
+
+@pytest.fixture(scope="session")
+def warm_rest_cache():
+    """Build a model's resting equilibrium into the session's cache once: returns
+    warm(model="coarse", parameter_set="calibrated", eye="left") -> the cached rest file.
+    Tests that start nodes use it so their start-up time does not depend on test order."""
+    from eye_orbit_core.simulation import Simulation, cache_dir
+    done = {}
+
+    def warm(model="coarse", parameter_set="calibrated", eye="left"):
+        key = (model, parameter_set, eye)
+        if key not in done:
+            done[key] = cache_dir() / f"rest-{Simulation(model, parameter_set, eye=eye).model_hash}.npz"
+            assert done[key].is_file(), f"building {key} left no rest cache at {done[key]}"
+        return done[key]
+    return warm
+
+
+# ---------------------------------------------------------------- test tiers (docs/testing.md)
+# `make test-fast` runs -m "not slow". A module of its own can say `pytestmark = pytest.mark.slow`;
+# these lists assign the tier of modules and tests without editing them (measurements:
+# docs/testing.md).
+
+SLOW_MODULES = {
+    "test_ros_node.py": "the eye_dynamics node as a process, driven over DDS",
+    "test_saccade_generator.py": "saccade_generator as a process; plans on the coarse model",
+    "test_saccade_planner.py": "pulse searches on the coarse model",
+    "test_experiments.py": "experiments on the coarse model",
+    "test_main_sequence.py": "planned saccades on the coarse model",
+    "test_offline.py": "bags recorded from coarse-model runs, replayed",
+    "test_identify_pretension.py": "forward runs of the coarse model inside a least-squares fit",
+    "test_eye_mesh.py": "meshes the eye with gmsh (minutes)",
+}
+
+SLOW_TESTS = {
+    "test_eye_model.py::test_rest_reaches_pretension_at_primary_gaze": "resting equilibrium of the coarse model",
+    "test_eye_model.py::test_forced_duction_within_collins_1981": "static solves of the coarse model",
+    "test_eye_model.py::test_experiment_cli_writes_json": "the forced-duction experiment as a process",
+    "test_experiment_report.py::test_experiment_json_is_deterministic": "the forced-duction experiment, twice",
+    "test_newton_dynamics.py::test_energy_conserved_with_rho_inf_1_and_drift_is_h2": "150 steps of a nonlinear beam, ~28 s CPU",
+    "test_modified_newton.py::test_same_trajectory_fewer_factorizations": "two plate runs, ~17 s CPU",
+    "test_uniaxial_fe.py::test_single_tet_reproduces_uniaxial_law": "200 load steps at kappa 1e7 per case",
+    "test_uniaxial_fe.py::test_single_tet_compressibility_error_scales_with_one_over_kappa": "two penalty solves",
+    "test_activation_player.py::test_player_wall_clock_publishes_rows_in_order": "the installed executable",
+    "test_activation_player.py::test_player_sim_clock_waits_for_clock": "the installed executable",
+    "test_activation_player.py::test_player_bad_csv_exits_2_naming_row_and_column": "the installed executable",
+    "test_activation_player.py::test_player_sigint_is_quiet": "the installed executable",
+    "test_activation_player.py::test_player_loop_repeats_until_signalled": "the installed executable",
+    "test_mcap_log.py::test_sigkill_mid_run": "a recording child process",
+    "test_mcap_log.py::test_signal_leaves_complete_bag": "a recording child process per signal",
+    "test_mcap_log.py::test_an_ignored_sigint_stays_ignored": "a recording child process",
+}
+
+# modules that need ROS 2 (rclpy or the colcon-installed executables): `-m "not ros"` leaves them out
+ROS_MODULES = {"test_ros_node.py", "test_demo.py", "test_saccade_generator.py", "test_activation_player.py",
+               "test_mcap_log.py", "test_offline.py"}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
+def pytest_collection_modifyitems(config, items):
+    modules = {}
+    for item in items:
+        module = item.path.name
+        modules[module] = getattr(item, "module", None)
+        if module in SLOW_MODULES or f"{module}::{item.originalname}" in SLOW_TESTS \
+                or f"{module}::{item.name}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+        if module in ROS_MODULES:
+            item.add_marker(pytest.mark.ros)
+    # a listed test whose module was collected but defines no such function was renamed
+    stale = [n for n in SLOW_TESTS if n.split("::")[0] in modules
+             and not hasattr(modules[n.split("::")[0]], n.split("::")[1].split("[")[0])]
+    if stale:
+        raise pytest.UsageError(f"test/conftest.py SLOW_TESTS names tests that do not exist (renamed?): {stale}")
