@@ -12,6 +12,10 @@ axis, +left / +down, 0 = primary; the default [-10] looks 10 deg right; docs/val
 or amplitude_deg + direction for one saccade (used when targets_deg is empty), start_delay and
 interval (s of simulated time, counted from the first /clock tick the generator sees), repeat,
 topic, burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search.
+
+Progress: building the model (the resting equilibrium, when not cached) and planning (one line
+per trial simulation of the pulse search) are logged with the fraction done and an ETA; while
+the sequence plays, a line every few seconds says how far through it the clock is.
 """
 import signal
 import sys
@@ -24,8 +28,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
+from eye_orbit_core.progress import log_reporter
 from eye_orbit_core.saccade import BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, OutOfRange, SaccadePlanner, hold, paper_ramp
 from eye_orbit_core.simulation import Simulation
+from eye_orbit_ros.eye_dynamics import REST_SOLVES_MAX
+from eye_orbit_ros.parameters import BY_NAME
+
+PROGRESS_EVERY_S = 3.0  # wall s between progress lines
 
 
 def _range(lo, hi, text):
@@ -56,9 +65,9 @@ class SaccadeGenerator(Node):
     def __init__(self):
         super().__init__("saccade_generator")
         d = self.declare_parameter
-        d("model", "coarse", ParameterDescriptor(description="the node's model", read_only=True))
-        d("parameter_set", "calibrated", ParameterDescriptor(description="calibrated | seed", read_only=True))
-        d("eye", "left", ParameterDescriptor(description="left | right", read_only=True))
+        for name in ("model", "parameter_set", "eye"):  # the node's, with the node's defaults
+            d(name, BY_NAME[name].default, ParameterDescriptor(description="the node's: " + BY_NAME[name].description,
+                                                               read_only=True))
         d("mode", "pulse_step", ParameterDescriptor(description="pulse_step | paper_ramp", read_only=True))
         d("axis", "horizontal", ParameterDescriptor(description="horizontal | vertical", read_only=True))
         d("targets_deg", [-10.0], ParameterDescriptor(description="gaze positions along the axis, "
@@ -88,8 +97,12 @@ class SaccadeGenerator(Node):
         if p["direction"] not in ("", "left", "right", "up", "down"):
             raise ValueError(f"parameter direction must be left, right, up or down, got {p['direction']!r}")
         self.p = p
-        self.get_logger().info(f"building the {p['model']} model ({p['parameter_set']}) to plan with")
-        self.sim = Simulation(p["model"], p["parameter_set"], p["eye"])
+        log = self.get_logger()
+        log.info(f"building the {p['model']} model ({p['parameter_set']}) to plan with; the first start on a "
+                 "model computes its resting equilibrium (~30 s on coarse), later starts read it from the cache")
+        self.sim = Simulation(p["model"], p["parameter_set"], p["eye"], progress=log_reporter(
+            log.info, f"resting equilibrium, static solves (at most {REST_SOLVES_MAX})", REST_SOLVES_MAX,
+            every_s=PROGRESS_EVERY_S))
         self.muscles = self.sim.muscles
         self.sequence = self._plan()
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -99,6 +112,7 @@ class SaccadeGenerator(Node):
         self.offset = 0.0
         self.done = False
         self.last_t = None
+        self._progress = None
         self.get_logger().info(f"ready: {len(self.sequence.items)} movement(s), waiting for /clock")
 
     def _plan(self):
@@ -113,6 +127,7 @@ class SaccadeGenerator(Node):
             return Sequence([(p["start_delay"], ramp)], rest)
         planner = SaccadePlanner(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
                                  pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
+        log = self.get_logger()
         if p["targets_deg"]:
             targets = list(p["targets_deg"])
         else:
@@ -129,7 +144,11 @@ class SaccadeGenerator(Node):
                 direction = "left" if shift > 0 else "right"
             else:
                 direction = "down" if shift > 0 else "up"
-            self.get_logger().info(f"planning {abs(shift):.1f} deg {direction} from {pos:+.1f} deg")
+            what = f"planning {abs(shift):.1f} deg {direction} from {pos:+.1f} deg"
+            log.info(what + (f" (a search of at most {planner.max_trials} trial simulations of the saccade)"
+                             if p["search"] else ""))
+            planner.progress = log_reporter(log.info, f"{what}: trial simulations", planner.max_trials,
+                                            every_s=PROGRESS_EVERY_S)
             try:
                 items.append((t0, planner.plan(abs(shift), direction, start_deg=pos, t0=t0)))
             except OutOfRange as e:
@@ -145,8 +164,13 @@ class SaccadeGenerator(Node):
             # the schedule starts at the first tick seen (planning may take longer than the node
             # has been running), and starts over when the node is reset (its clock jumps back)
             self.offset = now
+            self._progress = None if self.p["repeat"] else log_reporter(
+                self.get_logger().info, "sequence, simulated s", round(self.sequence.end + 0.1, 6),
+                every_s=PROGRESS_EVERY_S)
         self.last_t = now
         t = now - self.offset
+        if self._progress is not None:
+            self._progress(round(t, 6))
         local = t
         if self.p["repeat"] and self.period > 0 and abs(self.final) < 1e-9:
             # the pass ends where it began (primary), so it can be repeated as is

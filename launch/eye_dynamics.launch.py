@@ -2,8 +2,9 @@
 
     ros2 launch eye_orbit_ros eye_dynamics.launch.py [real_time_factor:=0.05] [log_enabled:=true] ...
 
-Every argument maps onto the node parameter of the same name (ros_interface.md); values are
-typed explicitly, so `real_time_factor:=1` is a double, not an integer.
+One argument per node parameter whose default is fixed (eye_orbit_ros.parameters: the table
+the node declares from; '.' in a parameter name becomes '_', so log.enabled is log_enabled).
+Values are typed explicitly, so `real_time_factor:=1` is a double, not an integer.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
@@ -11,29 +12,15 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
-# launch argument -> (node parameter, type, default, description)
-ARGUMENTS = [
-    ("model", "model", str, "coarse", "preset (coarse, paper) or model YAML path"),
-    ("parameter_set", "parameter_set", str, "calibrated", "calibrated or seed"),
-    ("eye", "eye", str, "left", "left or right"),
-    ("real_time_factor", "real_time_factor", float, "1.0", "simulated s per wall s; 0 = as fast as possible"),
-    ("output_rate_hz", "output_rate_hz", float, "200.0", "state topic rate, (0, 1000] Hz"),
-    ("publish_clock", "publish_clock", bool, "true", "publish /clock"),
-    ("start_paused", "start_paused", bool, "false", "start paused"),
-    ("publish_markers", "publish_markers", bool, "false", "publish ~/markers"),
-    ("command_timeout", "command_timeout", float, "0.0", "s without a command before timeout_behavior; 0 = never"),
-    ("timeout_behavior", "timeout_behavior", str, "hold", "hold or rest"),
-    ("log_enabled", "log.enabled", bool, "false", "built-in MCAP recorder"),
-    ("log_path", "log.path", str, "", "bag file or directory ('' = bags/eye_dynamics_<timestamp>.mcap)"),
-    ("log_compression", "log.compression", str, "zstd", "zstd, lz4 or none"),
-]
+from eye_orbit_ros.parameters import launch_arguments
 
 
 def generate_launch_description():
+    arguments = launch_arguments()
     declared = [DeclareLaunchArgument(arg, default_value=default, description=desc)
-                for arg, _, _, default, desc in ARGUMENTS]
+                for arg, _, _, default, desc in arguments]
     params = {name: ParameterValue(LaunchConfiguration(arg), value_type=typ)
-              for arg, name, typ, _, _ in ARGUMENTS}
+              for arg, name, typ, _, _ in arguments}
     node = Node(
         package="eye_orbit_ros",
         executable="eye_dynamics",

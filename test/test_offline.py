@@ -10,62 +10,34 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")  # message classes for the recorder
-from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from geometry_msgs.msg import QuaternionStamped, Vector3Stamped  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from geometry_msgs.msg import QuaternionStamped  # noqa: E402
 from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
 
 from eye_orbit_core import cli  # noqa: E402
 from eye_orbit_core.simulation import Simulation  # noqa: E402
-from eye_orbit_ros import offline  # noqa: E402
+from eye_orbit_ros import messages, offline  # noqa: E402
 from eye_orbit_ros.mcap_log import Recorder, eye_orbit_metadata, read_bag  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 P = "/eye_dynamics"
 STEPS = 30          # 30 ms of a 1 ms step: the movement ends at about 23 ms
 PULSE_AT, STEP_AT = 3, 12
+JOINTS = ["left_eye_yaw", "left_eye_pitch", "left_eye_roll"]
 
 
-def _ns(t):
-    return int(round(t * 1e9))
-
-
-def _stamp(t_ns):
-    s, n = divmod(t_ns, 1_000_000_000)
-    return Time(sec=s, nanosec=n)
+_ns = messages.ns
+_stamp = messages.stamp
 
 
 def _record_outputs(rec, sim, t_ns):
-    """The node's _publish_outputs, recording only."""
-    o = sim.outputs()
-    js = JointState()
-    js.header.stamp, js.header.frame_id = _stamp(t_ns), "left_orbit"
-    js.name = ["left_eye_yaw", "left_eye_pitch", "left_eye_roll"]
-    js.position, js.velocity, js.effort = (np.asarray(o[k], float).tolist() for k in ("fick", "fick_rate", "joint_effort"))
-    rec.record(f"{P}/joint_states", js, t_ns)
-    q = QuaternionStamped()
-    q.header = js.header
-    q.quaternion.x, q.quaternion.y, q.quaternion.z, q.quaternion.w = (float(v) for v in o["quaternion_xyzw"])
-    rec.record(f"{P}/gaze", q, t_ns)
-    d = Vector3Stamped()
-    d.header = js.header
-    d.vector.x, d.vector.y, d.vector.z = (float(v) for v in o["line_of_sight"])
-    rec.record(f"{P}/gaze_direction", d, t_ns)
-    ms = JointState()
-    ms.header = js.header
-    ms.name = sim.muscles
-    ms.position = [float(o["muscle_length"][m]) for m in sim.muscles]
-    ms.velocity = [float(o["muscle_length_rate"][m]) for m in sim.muscles]
-    ms.effort = [float(o["muscle_tension"][m]) for m in sim.muscles]
-    rec.record(f"{P}/muscle_states", ms, t_ns)
-    rec.record(f"{P}/muscle_forces", Float64MultiArray(data=list(ms.effort)), t_ns)
-    rec.record("/clock", Clock(clock=_stamp(t_ns)), t_ns)
+    """What the node publishes after a step, recorded (the node's own message code)."""
+    for name, msg in messages.StateMessages(sim.muscles, JOINTS, "left_orbit")(sim.outputs(), t_ns).items():
+        rec.record(f"{P}/{name}", msg, t_ns)
+    rec.record("/clock", messages.clock(t_ns), t_ns)
 
 
 def record_run(path, sim, schedule, steps, chunk_size=4096):
