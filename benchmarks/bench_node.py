@@ -1,8 +1,8 @@
 """What the ROS layer costs on top of the physics, and how fast it answers.
 
 1. Overhead per step: a bare Simulation.step (coarse model, holding the resting activations, the
-   cheapest step there is) against the node's step (commands, stepping, outputs, publishing,
-   recording), interleaved so that machine load hits both alike; and the cost of one output set
+   cheapest step there is) against the node's step (Runner.step with the node's callbacks: commands,
+   stepping, outputs, publishing, recording), interleaved so that machine load hits both alike; and the cost of one output set
    (Simulation.outputs + 5-7 messages + /clock) with and without the recorder.
 2. Maximum output rate without drops: the node's publishing path driven at fixed rates (no
    physics in the loop), a subscriber in another process counting what arrives; and the
@@ -87,16 +87,16 @@ def overhead():
                 outs.append(time.perf_counter() - t0)
             sets["Simulation.outputs"] = statistics.median(outs)
             for _ in range(3):
-                node._do_step(manual=False)
+                node.runner.step()
             bare, full = [], []
             for _ in range(30):  # interleaved, so that the machine's load hits both alike
                 t0 = time.perf_counter()
                 sim.step()
                 bare.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                node._do_step(manual=False)
+                node.runner.step()
                 full.append(time.perf_counter() - t0)
-            b, f, k = statistics.median(bare), statistics.median(full), node._decim
+            b, f, k = statistics.median(bare), statistics.median(full), node.runner.output_every
         node.shutdown()
         node.destroy_node()
     rclpy.shutdown(context=ctx)

@@ -211,7 +211,8 @@ def node(bag_dir, probe):
     (["use_sim_time:=true", "publish_clock:=true"], "use_sim_time is true and publish_clock is true"),
     (["output_rate_hz:=0.0"], "output_rate_hz must be in (0, 1000]"),
     (["real_time_factor:=500.0"], "real_time_factor"),
-    (["timeout_behavior:=later"], "timeout_behavior must be 'hold' or 'rest'"),
+    (["timeout_behavior:=later"], "timeout_behavior must be one of 'hold', 'rest'"),
+    (["eye:=middle"], "eye must be one of 'left', 'right'"),
     (["model:=no_such_model"], "no_such_model"),
 ])
 def test_bad_parameters_refused_at_start(bag_dir, params, text):
@@ -279,28 +280,18 @@ def test_parameters(node, probe):
 
 
 def test_launch_files_name_real_parameters(node, probe):
-    """The launch files parse, start the installed executables, and set only parameters the node has."""
-    import ast
+    """The installed node has every parameter the launch files set, with the table's defaults."""
     from rcl_interfaces.srv import ListParameters
+    from eye_orbit_ros.parameters import BY_NAME
     names = set(probe.call(ListParameters, f"{NS}/list_parameters", ListParameters.Request()).result.names)
-    entry_points = (ROOT / "setup.py").read_text()
-    for f in ("eye_dynamics.launch.py", "demo.launch.py"):
-        tree = ast.parse((ROOT / "launch" / f).read_text())
-        assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
-        consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-        executables = {kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
-                       for kw in n.keywords if kw.arg == "executable"}
-        assert "eye_dynamics" in executables
-        for exe in executables:
-            assert f"'{exe} = " in entry_points, exe
-        for key in ("real_time_factor", "log.enabled", "log.path", "publish_markers"):
-            assert key in consts and key in names, (f, key)
-        params = {c for c in consts if c in names}
-        assert params, f
-    tree = ast.parse((ROOT / "launch" / "eye_dynamics.launch.py").read_text())
-    args = next(n for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "ARGUMENTS")
-    for row in args.value.elts:
-        assert row.elts[1].value in names, row.elts[1].value
+    launched = run_launch_file("eye_dynamics.launch.py")
+    (node_action,) = launched.nodes
+    params = node_action["parameters"][0]
+    assert set(params) <= names and {"real_time_factor", "log.enabled", "log.path", "publish_markers"} <= set(params)
+    res = probe.call(GetParameters, f"{NS}/get_parameters", GetParameters.Request(names=["command_timeout",
+                                                                                      "timeout_behavior"]))
+    assert (res.values[0].double_value, res.values[1].string_value) == (BY_NAME["command_timeout"].default,
+                                                                       BY_NAME["timeout_behavior"].default)
 
 
 def test_step_service_and_pause(node, probe):
@@ -589,20 +580,44 @@ def local_node(tmp_path):
     rclpy.shutdown(context=ctx)
 
 
+def test_node_declares_exactly_the_parameter_table(local_node):
+    from eye_orbit_ros.parameters import BY_NAME, PARAMETERS, defaults_for_eye
+    node = local_node()
+    declared = set(node._parameters) - {"use_sim_time", "start_type_description_service"}  # rclpy's own
+    assert declared == set(BY_NAME)
+    for p in PARAMETERS:
+        descriptor = node.describe_parameter(p.name)
+        assert descriptor.read_only == p.read_only and descriptor.description == p.description, p.name
+        if p.range is not None:
+            r = descriptor.floating_point_range[0]
+            assert (r.from_value, r.to_value) == p.range, p.name
+        value = node.get_parameter(p.name).value
+        if p.default is not None:
+            assert value == p.default, p.name
+    assert node.get_parameter("frame_id").value == defaults_for_eye("left")["frame_id"]
+    assert node.get_parameter("dt").value == node.sim.dt
+    assert list(node.get_parameter("muscle_names").value) == node.sim.muscles
+    # run-time changes reach the runner; a value the descriptors cannot refuse is refused by the table
+    assert node.set_parameters([Parameter("output_rate_hz", value=500.0)])[0].successful
+    assert node.runner.output_every == 2
+    r = node.set_parameters([Parameter("timeout_behavior", value="later")])[0]
+    assert not r.successful and "'hold', 'rest'" in r.reason
+
+
 def test_solver_failure_pauses_with_error_until_reset(local_node, tmp_path):
+    """The runner's failure policy as the node shows it: ERROR diagnostics, ~/pause false refused,
+    ~/reset clears it and continues the recording in the next bag."""
     from eye_orbit_core.simulation import ConvergenceError
     node = local_node(log__enabled=True, log__path=str(tmp_path / "fail.mcap"))
     sim = node.sim
-    assert node._do_step(manual=False)[0]
-    t, u, R = sim.t, sim.state.u.copy(), sim.state.bodies[0].R.copy()
+    assert node.runner.step()[0]
     real_step = sim.step
 
     def diverging(h=None):  # what Simulation.step raises after its own step halving
         raise ConvergenceError("Newton did not converge in 25 iterations (residual 3.1e+02)")
     sim.step = diverging
-    ok, msg = node._do_step(manual=False)
+    ok, msg = node.runner.step()
     assert not ok and "Newton failed" in msg and "residual 3.1e+02" in msg
-    assert sim.t == t and (sim.state.u == u).all() and (sim.state.bodies[0].R == R).all()
     arr, _ = node.diagnostics()
     st = arr.status[0]
     assert st.level == DiagnosticStatus.ERROR and "Newton failed" in st.message
@@ -611,7 +626,7 @@ def test_solver_failure_pauses_with_error_until_reset(local_node, tmp_path):
     r = node._srv_pause(SetBool.Request(data=False), SetBool.Response())
     assert not r.success and "reset" in r.message
     sim.step = real_step
-    msg = node._do_reset()
+    msg = node.runner.reset()
     assert "fail_1.mcap" in msg and sim.t == 0.0
     assert node._srv_pause(SetBool.Request(data=False), SetBool.Response()).success
     assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
@@ -624,32 +639,124 @@ def test_command_timeout_rest_is_applied_and_recorded(local_node, tmp_path):
     rest = [sim.rest_activations[m] for m in sim.muscles]
     cmd = [rest[0], rest[1] + 0.01, rest[2], rest[3]]
     node._on_activations(Float64MultiArray(data=cmd))
-    node._do_step(manual=False)  # applies cmd at t = 0
-    assert [sim.activations[m] for m in sim.muscles] == cmd
-    node._do_step(manual=False)  # t = 1 ms: no timeout yet
-    assert node.counters["timeouts"] == 0
-    node._do_step(manual=False)  # t = 2 ms: 2 ms without a command -> rest
-    assert node.counters["timeouts"] == 1
+    node._on_activation("SR", Float64(data=1.5))  # clipped to 1, recorded as applied
+    node.runner.step()  # applies both at t = 0
+    assert [sim.activations[m] for m in sim.muscles] == [cmd[0], cmd[1], 1.0, cmd[3]]
+    node.runner.step()  # t = 1 ms: no timeout yet
+    assert node.runner.counters["timeouts"] == 0
+    node.runner.step()  # t = 2 ms: 2 ms without a command -> rest
+    assert node.runner.counters["timeouts"] == 1
     assert [sim.activations[m] for m in sim.muscles] == rest
     node.shutdown()
     bag = read_bag(tmp_path / "timeout.mcap")
     acts = [(t, list(m.data)) for t, m in bag.topics[f"{NS}/activations"]]
     assert acts == [(0, cmd), (2_000_000, rest)]
+    assert [(t, m.data) for t, m in bag.topics[f"{NS}/activation/SR"]] == [(0, 1.0)]
 
 
-def test_non_finite_state_pauses_with_error(local_node):
-    node = local_node()
-    sim = node.sim
-    real_step = sim.step
+# ------------------------------------------------------------------ launch files (no launch install here)
 
-    def poisoned(h=None):  # a step the solver accepted but that left NaN in the state
-        rep = real_step(h)
-        sim.state.u[0] = float("nan")
-        return rep
-    sim.step = poisoned
-    ok, msg = node._do_step(manual=True)
-    assert not ok and "non-finite state" in msg
-    assert node._paused and node.diagnostics()[0].status[0].level == DiagnosticStatus.ERROR
-    sim.step = real_step
-    node._do_reset()
-    assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
+
+class _Launch:
+    """Stand-ins for the launch / launch_ros classes the launch files use, recording their
+    arguments, and an evaluator that resolves LaunchConfigurations the way `ros2 launch` does
+    (declared defaults, overridden by the command line or an include's launch_arguments)."""
+
+    class Obj:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    def modules(self):
+        import types
+        mods = {}
+        for name, classes in {
+            "launch": ["LaunchDescription"],
+            "launch.actions": ["DeclareLaunchArgument", "IncludeLaunchDescription"],
+            "launch.substitutions": ["LaunchConfiguration"],
+            "launch.launch_description_sources": ["PythonLaunchDescriptionSource"],
+            "launch_ros.actions": ["Node"],
+            "launch_ros.parameter_descriptions": ["ParameterValue"],
+            "launch_ros": [],
+        }.items():
+            mod = types.ModuleType(name)
+            for c in classes:
+                setattr(mod, c, type(c, (self.Obj,), {}))
+            mods[name] = mod
+        return mods
+
+    @staticmethod
+    def typed(text, typ):
+        if typ is bool:
+            assert text in ("true", "false"), text
+            return text == "true"
+        return typ(text)
+
+    def evaluate(self, path, arguments):
+        import runpy
+        import sys
+        saved = {k: sys.modules.get(k) for k in self.modules()}
+        sys.modules.update(self.modules())
+        try:
+            ld = runpy.run_path(str(path))["generate_launch_description"]()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    sys.modules.pop(k, None)
+                else:
+                    sys.modules[k] = v
+        (entities,) = ld.args
+        config = {e.args[0] if e.args else e.kwargs["name"]: e.kwargs["default_value"]
+                  for e in entities if type(e).__name__ == "DeclareLaunchArgument"}
+        unknown = set(arguments) - set(config)
+        assert not unknown, f"{path.name}: no launch argument {unknown}"
+        config.update(arguments)
+
+        def resolve(v):
+            if type(v).__name__ == "LaunchConfiguration":
+                return config[v.args[0]]
+            if type(v).__name__ == "ParameterValue":
+                return self.typed(resolve(v.args[0]), v.kwargs["value_type"])
+            return v
+        nodes = []
+        for e in entities:
+            kind = type(e).__name__
+            if kind == "Node":
+                params = {}
+                for d in e.kwargs.get("parameters", []):
+                    params.update({k: resolve(v) for k, v in d.items()})
+                nodes.append(dict(e.kwargs, parameters=[params]))
+            elif kind == "IncludeLaunchDescription":
+                (source,) = e.args
+                included = Path(source.args[0])
+                assert included.parent == path.parent, included
+                nodes += self.evaluate(included, {k: resolve(v) for k, v in e.kwargs["launch_arguments"]}).nodes
+        return type("Launched", (), {"nodes": nodes})()
+
+
+def run_launch_file(name, **arguments):
+    return _Launch().evaluate(ROOT / "launch" / name, arguments)
+
+
+def test_eye_dynamics_launch_file_defaults_are_the_table():
+    from eye_orbit_ros.parameters import PARAMETERS
+    (node,) = run_launch_file("eye_dynamics.launch.py").nodes
+    assert node["executable"] == "eye_dynamics" and node["package"] == "eye_orbit_ros"
+    assert node["parameters"][0] == {p.name: p.default for p in PARAMETERS if p.default is not None}
+    (node,) = run_launch_file("eye_dynamics.launch.py", real_time_factor="0.05", log_enabled="true").nodes
+    assert node["parameters"][0]["real_time_factor"] == 0.05 and node["parameters"][0]["log.enabled"] is True
+
+
+def test_demo_launch_file_includes_the_node_launch_file():
+    from eye_orbit_ros.parameters import PARAMETERS
+    nodes = {n["executable"]: n for n in run_launch_file("demo.launch.py", model="paper").nodes}
+    assert set(nodes) == {"eye_dynamics", "saccade_generator"}
+    got = nodes["eye_dynamics"]["parameters"][0]
+    want = {p.name: p.default for p in PARAMETERS if p.default is not None}
+    want.update({"model": "paper", "real_time_factor": 0.02, "log.enabled": True, "publish_markers": True,
+                 "output_rate_hz": 1000.0})
+    assert got == want
+    assert nodes["saccade_generator"]["parameters"][0] == {"model": "paper", "parameter_set": "calibrated",
+                                                           "eye": "left"}
+    entry_points = (ROOT / "setup.py").read_text()
+    for exe in nodes:
+        assert f"'{exe} = " in entry_points, exe

@@ -3,6 +3,7 @@ would start it): it follows a /clock published here and publishes its profile's 
 The node itself is not needed: the test plays its clock. Skips locally / fails in CI when
 install/ is missing (like test_packaging.py)."""
 import os
+import re
 import signal
 import subprocess
 import time
@@ -85,6 +86,9 @@ def test_paper_ramp_follows_the_clock(ros):
     expect = np.interp(t - t[0], [0.0, 0.01, 0.03, 1.0], [a0, a0, a0 + 0.3871, a0 + 0.3871])
     assert np.max(np.abs(mr - expect)) < 1e-9, np.c_[t, mr, expect][:40]
     assert "sequence finished" in text
+    # progress while the sequence plays: the clock's position in it, with the fraction and an ETA
+    assert re.search(r"sequence, simulated s: 0/[0-9.]+ \(0 %\), ETA unknown", text), text
+    assert re.search(r"sequence, simulated s: ([0-9.]+)/\1 \(100 %\), ETA 0 s", text), text
 
 
 def test_pulse_step_is_the_planners_profile(ros):
