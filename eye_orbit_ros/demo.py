@@ -133,9 +133,11 @@ def _run(args, targets, hb):
         node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         threading.Thread(target=_pump, args=(node, "eye_dynamics", node_lines, say), daemon=True).start()
         t_run = time.perf_counter()
+        running = False
         while gen.poll() is None:
             time.sleep(0.5)
-            if any("ready:" in line for line in node_lines):
+            if not running and any("ready:" in line for line in node_lines):
+                running = True
                 hb.set_phase("eye_dynamics running the saccade sequence (the generator's lines give the progress)")
             if node.poll() is not None:
                 raise SystemExit(f"demo: eye_dynamics exited with {node.returncode} during the run")
