@@ -345,3 +345,15 @@ def test_thread_pauses_steps_and_stops(make):
     assert r.counters["steps"] >= 50
     r.stop(5)
     assert not r._thread.is_alive() and r.tick() == STOPPED
+
+
+def test_runner_and_parameter_table_import_no_ros():
+    """The runner is ROS-free; the parameter table is what launch files import (nothing heavy)."""
+    import subprocess
+    import sys
+    code = ("import sys, eye_orbit_core.runner, eye_orbit_ros.parameters; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces', 'std_msgs')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
+    code = "import sys, eye_orbit_ros.parameters; print(sorted(m for m in sys.modules if m.startswith(('numpy', 'eye_orbit_core'))))"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "[]"
