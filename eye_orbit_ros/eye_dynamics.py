@@ -346,8 +346,11 @@ def main(args=None):
         executor.add_node(node)
         executor.spin()
     except StartupError as e:
-        print(f"{NODE_NAME}: error: {e}", file=sys.stderr)
-        code = 2
+        if rclpy.ok():
+            print(f"{NODE_NAME}: error: {e}", file=sys.stderr)
+            code = 2
+        else:  # SIGINT / SIGTERM during start-up: rclpy shut the context down under the constructor
+            print(f"{NODE_NAME}: stopped during start-up", file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

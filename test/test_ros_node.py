@@ -8,6 +8,7 @@ coarse mesh) into the default cache; later starts take about 2 s.
 """
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -307,11 +308,14 @@ def test_step_service_and_pause(node, probe):
     assert not r.success and "paused" in r.message
     r = probe.pause(True)
     assert r.success
-    time.sleep(0.3)  # a step in progress when paused completes
-    t = t_of(probe.latest_joint())
+    # a step in progress when paused completes (seconds on a loaded machine); a step request is
+    # served after it, so from its answer on the node is quiet
+    r = probe.step()
+    assert r.success, r.message
+    t = float(re.search(r"stepped to t = ([0-9.]+) s", r.message).group(1))
     time.sleep(1.0)
-    assert t_of(probe.latest_joint()) == t, "the node kept stepping while paused"
-    node.state["t_before_gaze"] = t
+    assert t_of(probe.latest_joint()) == pytest.approx(t, abs=1e-9), "the node kept stepping while paused"
+    node.state["t_before_gaze"] = t_of(probe.latest_joint())
 
 
 def test_gaze_follows_activation(node, probe):
@@ -377,7 +381,7 @@ def test_reset_and_pacing(node, probe):
     assert res.successful, res.reason
     time.sleep(1.5)
     since = time.monotonic()
-    time.sleep(6.0)
+    time.sleep(max(6.0, 30 * DT / target))  # at least 30 paced steps, however slow the machine is today
     msgs = probe.messages(f"{NS}/joint_states", since)
     assert len(msgs) >= 20, len(msgs)
     # least-squares slope of receive time against stamp: each state goes out when its step ends, and
@@ -528,6 +532,9 @@ def test_sigint_leaves_complete_bag(node, probe, bag_dir):
 def test_sigterm_leaves_complete_bag(tmp_path):
     proc = start_node(tmp_path, "real_time_factor:=0.0", "log.enabled:=true", "log.path:=run.mcap",
                       domain=DOMAIN + 101)
+    end = time.monotonic() + 240
+    while "ready:" not in node_output(proc) and proc.poll() is None and time.monotonic() < end:
+        time.sleep(0.2)  # start-up: seconds, more on a loaded machine
     time.sleep(6.0)
     assert proc.poll() is None, node_output(proc)
     rc, out = stop_node(proc, signal.SIGTERM)
