@@ -661,6 +661,32 @@ def test_command_timeout_rest_is_applied_and_recorded(local_node, tmp_path):
     assert [(t, m.data) for t, m in bag.topics[f"{NS}/activation/SR"]] == [(0, 1.0)]
 
 
+def test_node_run_replays_bit_for_bit(local_node, tmp_path):
+    """What the node records (commands from both topics, superseded ones, every step's state)
+    replays with `eye-orbit replay` to exactly the logged gaze: the runner's calls into the
+    Simulation are the ones replay makes."""
+    import json
+    from eye_orbit_core import cli
+    node = local_node(log__enabled=True, log__path=str(tmp_path / "run.mcap"), output_rate_hz=1000.0)
+    r = [node.sim.rest_activations[m] for m in node.sim.muscles]
+    node.runner.publish_current()  # what start() publishes first
+    for k in range(12):
+        if k == 2:
+            node._on_activations(Float64MultiArray(data=[r[0], r[1] + 0.2, r[2], r[3]]))  # superseded
+            node._on_activations(Float64MultiArray(data=[r[0] + 0.05, r[1] - 0.03, r[2], r[3]]))
+        if k == 6:
+            node._on_activation("LR", Float64(data=r[0] + 0.02))
+            node._on_activations(Float64MultiArray(data=[r[0], r[1] - 0.01, r[2], r[3]]))
+            node._on_activation("SR", Float64(data=r[2] + 0.01))
+        assert node.runner.step()[0]
+    node.shutdown()
+    out = tmp_path / "replay.json"
+    assert cli.main(["replay", str(tmp_path / "run.mcap"), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["steps"] == 12 and res["commands_applied"] == 4, res
+    assert res["max_difference_rad"] == 0.0, res
+
+
 # ------------------------------------------------------------------ launch files (no launch install here)
 
 
