@@ -363,6 +363,7 @@ class Runner:
             self._timed_out = False
             self._reanchor = True
             self._t = self.sim.t
+            self._last_output_ns = 0  # diagnostics are stamped in the new run's time
             self._changed()
         self._step_index = 0
         extra = self.on_reset()

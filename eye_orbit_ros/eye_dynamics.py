@@ -303,10 +303,13 @@ class EyeDynamics(Node):
             return
         with self._rec_lock:
             if not self.recorder.closed:
+                if t_ns == 0:
+                    # rosbags (0.10.9) skips any chunk whose earliest log time is 0 as if it were
+                    # empty; so messages at t = 0 get chunks of their own (the chunk before closed
+                    # first, the own one right after) and only they are lost there
+                    self.recorder.flush()
                 self.recorder.record(topic, msg, t_ns)
                 if t_ns == 0:
-                    # rosbags (0.10.9) skips any chunk whose first log time is 0 as if it were
-                    # empty; so messages at t = 0 get chunks of their own and only they are lost there
                     self.recorder.flush()
 
     def _flush_bag(self):

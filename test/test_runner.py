@@ -252,7 +252,7 @@ def test_solver_failure_pauses_at_last_good_state_until_reset(make):
     r.request("reset", done.append)
     assert r.tick() == REQUEST and done[-1][0] and "reset to the resting equilibrium" in done[-1][1]
     assert sim.t == 0.0 and r.error == "" and r.paused  # the pause state is kept
-    assert g.outputs[-1][0] == 0
+    assert g.outputs[-1][0] == 0 and r.status().last_output_ns == 0  # diagnostics stamped in the new run
     assert r.pause(False)[0] and r.status().level == "ok"
 
 
