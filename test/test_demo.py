@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 from conftest import INSTALLED, require_installed
-from eye_orbit_ros import offline
+from eye_orbit_core.analysis import analyze
+from eye_orbit_core.replay import replay
 from eye_orbit_ros.mcap_log import read_bag
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +64,7 @@ def test_demo_analysis_finds_the_ramps_saccade_and_its_landing(demo_run):
     assert (analysis / "gaze_angles.png").is_file()
     assert len(summary["movements"]) == 1, summary["movements"]
     (m,) = summary["movements"]
-    (ref,) = offline.analyze(SHIPPED, analysis.parent / "shipped", log=lambda s: None)["movements"]
+    (ref,) = analyze(SHIPPED, analysis.parent / "shipped", log=lambda s: None)["movements"]
     assert m["direction"] == "right"  # toward the nose of the left eye: the MR's ramp
     assert m["peak_force_N"]["MR"] > m["peak_force_N"]["LR"]
     assert abs(m["end_yaw_pitch_deg"][0] - ref["end_yaw_pitch_deg"][0]) < LANDING_TOLERANCE_DEG, (m, ref)
@@ -73,6 +74,6 @@ def test_demo_analysis_finds_the_ramps_saccade_and_its_landing(demo_run):
 def test_demo_bag_replays_to_its_logged_gaze_exactly(demo_run):
     """Replay on the machine that recorded the bag reproduces it bit for bit."""
     bag_path, _, _ = demo_run
-    r = offline.replay(bag_path, tolerance=0.0, log=lambda s: None)
+    r = replay(bag_path, tolerance=0.0, log=lambda s: None)
     assert r["samples"] > 100 and r["commands_applied"] > 0, r
     assert r["max_difference_rad"] == 0.0, r

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from eye_orbit_ros.mcap_log import read_bag
-from eye_orbit_ros import offline
+from eye_orbit_core.analysis import analyze
+from eye_orbit_core.replay import replay
 
 BAG = Path(__file__).resolve().parents[1] / "bags" / "saccade_10deg_right_coarse.mcap"
 TOPICS = ["/eye_dynamics/joint_states", "/eye_dynamics/gaze", "/eye_dynamics/gaze_direction",
@@ -55,7 +56,7 @@ def test_values_are_finite_and_consistent(bag):
 
 
 def test_analysis_finds_the_saccade(bag, tmp_path):
-    summary = offline.analyze(BAG, tmp_path, log=lambda s: None)
+    summary = analyze(BAG, tmp_path, log=lambda s: None)
     moves = summary["movements"]
     assert len(moves) == 1
     m = moves[0]
@@ -72,7 +73,7 @@ def test_seed_sample_is_the_papers_ramp(tmp_path):
     seed_bag = BAG.parent / "saccade_paper_ramp_seed_coarse.mcap"
     b = read_bag(seed_bag)
     assert not b.truncated and b.eye_orbit()["parameter_set"] == "seed"
-    (m,) = offline.analyze(seed_bag, tmp_path, log=lambda s: None)["movements"]
+    (m,) = analyze(seed_bag, tmp_path, log=lambda s: None)["movements"]
     assert m["direction"] == "right"
     assert 15.0 < m["amplitude_deg"] < 17.0 and m["duration_ms"] < 25.0
 
@@ -82,6 +83,6 @@ def test_seed_sample_replays_within_the_replay_tolerance_on_any_machine():
     """171 steps. The recording machine replayed it at 0 rad; an Intel Xeon at 1.5e-13 rad
     (largest at t = 0.127 s, rms 5.6e-14), the same with the former and the current gaze
     quaternion. `eye-orbit replay`'s tolerance, 1e-9 rad, is four orders above that."""
-    r = offline.replay(BAG.parent / "saccade_paper_ramp_seed_coarse.mcap", log=lambda s: None)
+    r = replay(BAG.parent / "saccade_paper_ramp_seed_coarse.mcap", log=lambda s: None)
     assert r["samples"] == 172 and r["commands_applied"] > 0, r
     assert r["tolerance_rad"] == 1e-9 and r["passed"], r
