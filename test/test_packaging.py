@@ -137,9 +137,9 @@ def test_core_imports_without_ros(tmp_path):
 def test_installed_package_loads_its_data(tmp_path):
     """The interpreter's own install (editable in the project venv) finds the parameter sets and
     the coarse mesh from outside the repo."""
-    code = ("from eye_orbit_core import config, eye_geometry; "
+    code = ("from eye_orbit_core import config, mesh_io; "
             "[config.load(n) for n in ('calibrated', 'seed')]; "
-            "assert len(eye_geometry.load('coarse').nodes) > 0")
+            "assert len(mesh_io.load('coarse').nodes) > 0")
     env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
     r = run([sys.executable, '-c', code], cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr

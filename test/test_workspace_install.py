@@ -77,12 +77,12 @@ def expect_copies(site, data):
 # what a user runs first: the shipped parameter sets and the coarse mesh, from the installed copy
 LOAD_CHECK = """
 import eye_orbit_core
-from eye_orbit_core import config, eye_geometry
+from eye_orbit_core import config, mesh_io
 print(eye_orbit_core.__file__)
 assert config.known_sets() == {sets!r}, config.known_sets()
 for name in config.known_sets():
     config.load(name)
-print(len(eye_geometry.load("coarse").nodes), "nodes")
+print(len(mesh_io.load("coarse").nodes), "nodes")
 """
 
 
