@@ -69,6 +69,7 @@ class Problem:
         self._body_forces = []    # (body, fn, offset or None)
         self._body_torques = []   # (body, fn)
         self._body_springs = {}   # body -> translational stiffness (N/m) toward its reference centre
+        self._body_elements = []  # (body, element): force elements with their own tangent (cable.py)
         self._activations = []    # (elements (assembler indices), fn)
         self._final = False
 
@@ -136,6 +137,18 @@ class Problem:
         if not np.all(k >= 0):
             raise ValueError(f"spring stiffness must be >= 0 N/m, got {stiffness}")
         self._body_springs[b] = k
+
+    def add_body_element(self, body, element):
+        """A force element acting on a body with its own tangent and energy (e.g. a
+        cable.MuscleCable): element.load(t, c, R, v, want_tangent) gives its residual force in the
+        body's 6 DOFs, d force/d increment, d force/d velocity and its elastic energy, which join
+        the residual, the (symmetrized) tangent and info["energy"]."""
+        b = self.body_index(body) if isinstance(body, str) else body
+        if not np.allclose(element.centre, self.bodies[b].centre, rtol=0.0, atol=1e-12):
+            raise ValueError(f"element {element.name!r} is built for a body centred at {element.centre}, "
+                             f"body {self.bodies[b].name!r} is centred at {self.bodies[b].centre}")
+        self._body_elements.append((b, element))
+        return element
 
     def set_activation(self, region, value):
         """Activation w_a of a region's elements: a constant or a function of time."""
@@ -369,7 +382,20 @@ class Problem:
             self._reduce_vector(net, Tn, r)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             self._body_terms(i, b, bs, state, net, r, data, cM, cV, aM, dynamic, want_K)
+        for i, element in self._body_elements:
+            energy += self._element_terms(i, element, state, r, data, cV, dynamic, want_K)
         return r, data, {"energy": energy, "node_forces": f, "u": u}
+
+    def _element_terms(self, i, element, state, r, data, cV, dynamic, want_K):
+        """Add a body element's force and symmetrized tangent; return its energy."""
+        d = self.body_dof0[i]
+        bs = state.bodies[i]
+        load = element.load(state.t, bs.c, bs.R, state.v[d:d + 6] if dynamic else None, want_K)
+        r[d:d + 6] += load.force
+        if want_K:
+            K = load.stiffness + (cV * load.damping if dynamic else 0.0)
+            data[self.body_pos[i]] += (0.5 * (K + K.T)).ravel()
+        return load.energy
 
     def _node_targets(self, state):
         """dx_node = T dd per node (n, 3, 6): identity for free nodes, [I, -R hat(X)] for slaved."""
