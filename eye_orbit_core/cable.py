@@ -139,15 +139,17 @@ class MuscleCable:
     """A tension-only muscle cable: fixed origin -> fixed pulleys -> insertion on a rigid body.
 
     origin, pulleys, insertion and centre (the body's reference centre) are spatial points in
-    the reference configuration (m). law: a CableLaw; its rest length defaults to the path length
-    at the reference pose (no tension there). activation: a number or a function of time.
+    the reference configuration (m). law: a CableLaw; the rest length (m) defaults to the path's
+    reference_length, its length at the reference pose (no passive tension there). activation: a number or a function of time.
     """
 
     def __init__(self, name, origin, pulleys, insertion, centre, law, activation=0.0, rest_length=None):
         self.name = name
-        pts = [np.asarray(origin, float)] + [np.asarray(p, float) for p in np.atleast_2d(pulleys)]
-        if any(p.shape != (3,) for p in pts):
-            raise ValueError(f"cable {name!r}: origin and pulleys must be 3-D points")
+        origin, pulleys = np.asarray(origin, float), np.asarray(pulleys, float)
+        if origin.shape != (3,) or pulleys.size % 3 or (pulleys.ndim > 1 and pulleys.shape[-1] != 3):
+            raise ValueError(f"cable {name!r}: origin must be a 3-D point and pulleys 3-D points, got "
+                             f"shapes {origin.shape} and {pulleys.shape}")
+        pts = [origin] + list(pulleys.reshape(-1, 3))
         self.fixed_length = float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
         self.last_pulley = pts[-1]
         self.centre = np.asarray(centre, float)
@@ -158,8 +160,8 @@ class MuscleCable:
         if np.linalg.norm(self.last_pulley - self.centre) <= self.radius * (1 + 1e-9):
             raise ValueError(f"cable {name!r}: the last pulley lies inside the wrapping sphere")
         self.activation = activation if callable(activation) else (lambda t, a=float(activation): a)
-        l0 = self.length(np.zeros(3), np.eye(3))
-        self.law = law.with_lengths(l0 if rest_length is None else rest_length)
+        self.reference_length = self.length(np.zeros(3), np.eye(3))
+        self.law = law.with_lengths(self.reference_length if rest_length is None else rest_length)
 
     # --------------------------------------------------------------- path
     def _segment(self, c, R):
