@@ -1,7 +1,7 @@
-"""Tension-only muscle cables (eye_orbit_core.cable): the 1-D law against the recti's material,
+"""Tension-only muscle cables (eye_orbit_core.cable) and the obliques built from them (obliques): the 1-D law against the recti's material,
 gradient and tangents against finite differences (straight and wrapped paths, with velocity),
 slack cables, the Problem hook, closed forms (weights on strings over pulleys, a drum with two
-ropes) and energy conservation in undamped dynamics."""
+ropes), energy conservation in undamped dynamics, and the obliques' anatomy in both eyes."""
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -11,14 +11,12 @@ from eye_orbit_core.cable import CableLaw, MuscleCable
 from eye_orbit_core.integrators import GeneralizedAlpha, NewtonSettings, StaticSolver
 from eye_orbit_core.materials import muscle_from_set
 from eye_orbit_core.mesh import Mesh
+from eye_orbit_core.obliques import OBLIQUES, add_oblique_cables, oblique_cables
 from eye_orbit_core.problem import Problem
 from eye_orbit_core.rigid import RigidBody, exp_so3
 
-F_MAX_SO, F_MAX_IO = 0.6031, 0.5590  # reference_values.yaml millard_muscle_params (N)
-# reference_values.yaml muscle_path_points_eye_frame (right eye, x ant, y sup, z lat; m)
-SO = {"origin": [-0.0308342, 0.00114521, -0.0164402], "pulley": [0.0082, 0.0122, -0.0152],
-      "insertion": [-0.0044, 0.011, 0.0029]}
-IO = {"origin": [0.0113, -0.0154, -0.0111], "pulley": [-0.00718, -0.0135, 0.0], "insertion": [-0.008, 0.0, 0.009]}
+SO, IO = OBLIQUES["SO"], OBLIQUES["IO"]  # reference_values.yaml path points, right eye frame
+F_MAX_SO, F_MAX_IO = SO["max_force_N"], IO["max_force_N"]
 LAW = CableLaw.from_set("calibrated", F_MAX_SO)
 
 
@@ -197,7 +195,12 @@ def test_weight_on_strings_over_pulleys():
     law gives for that tension (law inverted independently of the solver)."""
     m = 0.02
     pb, cables = hanging_weight(m)
-    s = StaticSolver(pb, NewtonSettings(rtol=1e-12)).solve(pb.initial_state(), 1.0, steps=1)
+    sol = StaticSolver(pb, NewtonSettings(rtol=1e-12))
+    s = sol.solve(pb.initial_state(), 1.0, steps=1)
+    # the consistent tangent: quadratic convergence once in the asymptotic range
+    rho = np.array(sol.history[0][1].residuals) / sol.history[0][1].residuals[0]
+    tail = [(a, b) for a, b in zip(rho[:-1], rho[1:]) if a < 1e-1 and b > 1e-13]
+    assert tail and all(b <= 10 * a * a for a, b in tail), f"residuals / r0: {rho}"
     for cab in cables:
         T = cab.tension(s.t, s.bodies[0].c, s.bodies[0].R)
         assert T == pytest.approx(m * 9.81 / 2, rel=1e-9), f"{cab.name}: tension {T:.9f} N vs m g / 2"
@@ -231,7 +234,7 @@ def test_drum_with_two_wrapped_ropes():
     R = s.bodies[0].R
     got = np.arctan2(R[1, 0], R[0, 0])
     assert abs(np.degrees(theta)) > 1, f"closed form turn {np.degrees(theta):.3f} deg: too small to test"
-    assert got == pytest.approx(theta, rel=1e-6), f"turned {got:.6e} rad, closed form {theta:.6e} rad"
+    assert got == pytest.approx(theta, rel=1e-7), f"turned {got:.6e} rad, closed form {theta:.6e} rad"
     assert abs(R[2, 2] - 1) < 1e-12, "the drum left its plane"
     T = [rope.tension(1.0, s.bodies[0].c, R) for rope in ropes]
     assert r * (T[0] - T[1]) == pytest.approx(tau, rel=1e-9), f"moment arm {(tau / (T[0] - T[1])):.9f} m vs r"
@@ -296,3 +299,65 @@ def test_energy_conserved_in_undamped_dynamics():
     d1, d2 = np.abs(E1 - E1[0]).max() / E1[0], np.abs(E2 - E2[0]).max() / E2[0]
     assert d1 < 1e-2, f"energy drift {d1:.2e} with 50 steps"
     assert 3.5 < d1 / d2 < 4.5, f"drifts {d1:.3e} (h), {d2:.3e} (h/2): ratio {d1 / d2:.2f}"
+
+
+# ------------------------------------------------------------- obliques
+def test_yaml_path_points_and_forces():
+    import yaml
+    from pathlib import Path
+    ref = Path("/work/shared/spec/reference_values.yaml")
+    if not ref.exists():
+        pytest.skip("reference_values.yaml not available")
+    geo = yaml.safe_load(ref.read_text())["geometry"]
+    pts, par = geo["muscle_path_points_eye_frame"], geo["millard_muscle_params"]
+    for n, d in OBLIQUES.items():
+        yd = pts[n]
+        assert d["origin"] == yd["origin"] and d["insertion"] == yd["insertion"]
+        assert d["pulley"] == yd.get("trochlea", yd.get("pulley"))
+        assert [d["max_force_N"], d["tendon_slack_m"]] == [par[n][0], par[n][2]]
+
+
+@pytest.mark.parametrize("eye", ["left", "right"])
+def test_oblique_anatomy_in_the_orbit_frame(eye):
+    """Orbit frame: x forward, y to the subject's left, z up; temporal is +y for a left eye and
+    -y for a right one. SO: trochlea anterior-superior-nasal, insertion behind the equator,
+    superior-temporal. IO: origin anterior-inferior-nasal, insertion behind the equator,
+    temporal, not above the horizontal meridian (the source puts it on it)."""
+    temporal = 1.0 if eye == "left" else -1.0
+    cab = oblique_cables(eye)
+    so, io = OBLIQUES["SO"], OBLIQUES["IO"]
+    tro = to_orbit(so["pulley"], eye)
+    assert tro[0] > 0 and tro[2] > 0 and temporal * tro[1] < 0
+    i_so = cab["SO"].centre + cab["SO"].offset
+    assert i_so[0] < 0 and i_so[2] > 0 and temporal * i_so[1] > 0
+    o_io = to_orbit(io["origin"], eye)
+    assert o_io[0] > 0 and o_io[2] < 0 and temporal * o_io[1] < 0
+    i_io = cab["IO"].centre + cab["IO"].offset
+    assert i_io[0] < 0 and i_io[2] <= 0 and temporal * i_io[1] > 0
+    for c in cab.values():
+        assert c.radius == pytest.approx(0.012, rel=1e-12) and c.wraps(np.zeros(3), np.eye(3))
+    # fibre = path - tendon: close to the source's optimal fibre lengths (39.6 / 41.1 mm)
+    assert 0.030 < cab["SO"].law.fibre_length < 0.045 and 0.030 < cab["IO"].law.fibre_length < 0.045
+
+
+def test_right_eye_obliques_mirror_the_left():
+    """Mirror y -> -y: moment arms (axial vectors) map to (-x, +y, -z), i.e. the same action
+    (SO intorts, depresses, abducts) in each eye's own sense."""
+    arms = {eye: {n: c.length_derivatives(np.zeros(3), np.eye(3))[1] for n, c in oblique_cables(eye).items()}
+            for eye in ("left", "right")}
+    for n in ("SO", "IO"):
+        L, R = arms["left"][n], arms["right"][n]
+        assert np.allclose(R[:3], L[:3] * [1, -1, 1], rtol=0, atol=1e-15)
+        assert np.allclose(R[3:], L[3:] * [-1, 1, -1], rtol=0, atol=1e-15)
+
+
+def test_add_oblique_cables_to_a_globe():
+    pb = one_body_problem(0.0075, radius=0.012, spring=200.0)
+    pb.bodies[0].name = "globe"
+    cables = add_oblique_cables(pb, "globe", activation={"SO": 0.2})
+    assert [el.name for _, el in pb._body_elements] == ["SO", "IO"]
+    T = cables["SO"].tension(0.0, np.zeros(3), np.eye(3))
+    assert T == pytest.approx(0.2 * F_MAX_SO * np.exp(-(1 / 1.05 - 1) ** 2 / 0.15), rel=1e-12)
+    assert cables["IO"].tension(0.0, np.zeros(3), np.eye(3)) == 0.0
+    with pytest.raises(ValueError, match="unknown oblique"):
+        oblique_cables(names=("SR",))
