@@ -13,9 +13,8 @@ term): the passive Ehret law in its incompressible uniaxial state, plus a sigma_
 fibre stress, times a cross-section A = F_max / sigma_max, so the cable's maximal isometric force is
 F_max. Tension-only: below its rest length the passive part is zero (a cable cannot push).
 """
-from dataclasses import dataclass, replace
-
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -140,7 +139,8 @@ class MuscleCable:
 
     origin, pulleys, insertion and centre (the body's reference centre) are spatial points in
     the reference configuration (m). law: a CableLaw; the rest length (m) defaults to the path's
-    reference_length, its length at the reference pose (no passive tension there). activation: a number or a function of time.
+    reference_length, its length at the reference pose (no passive tension there).
+    activation: a number or a function of time.
     """
 
     def __init__(self, name, origin, pulleys, insertion, centre, law, activation=0.0, rest_length=None):

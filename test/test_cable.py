@@ -1,9 +1,13 @@
-"""Tension-only muscle cables (eye_orbit_core.cable) and the obliques built from them (obliques): the 1-D law against the recti's material,
-gradient and tangents against finite differences (straight and wrapped paths, with velocity),
+"""Tension-only muscle cables (eye_orbit_core.cable) and the obliques built from them
+(eye_orbit_core.obliques): the 1-D law against the recti's material, gradient and tangents against finite differences (straight and wrapped paths, with velocity),
 slack cables, the Problem hook, closed forms (weights on strings over pulleys, a drum with two
 ropes), energy conservation in undamped dynamics, and the obliques' anatomy in both eyes."""
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 from scipy.optimize import brentq
 
 from eye_orbit_core.anatomy import to_orbit
@@ -249,7 +253,6 @@ def six_cable_globe():
     """The globe (7.5 g, r 12 mm) on a Tenon-like spring (200 N/m), held by six active cables
     (80 mN each at primary gaze: a = 0.08 N / (F_max f_L(1))). No force-velocity factor
     (v_max = 0): at constant activation the cables are then conservative."""
-    from dataclasses import replace
     from eye_orbit_core.anatomy import MUSCLES
     r = 0.012
     pb = one_body_problem(1036.0 * 4 / 3 * np.pi * r ** 3, radius=r, spring=200.0)
@@ -303,8 +306,6 @@ def test_energy_conserved_in_undamped_dynamics():
 
 # ------------------------------------------------------------- obliques
 def test_yaml_path_points_and_forces():
-    import yaml
-    from pathlib import Path
     ref = Path("/work/shared/spec/reference_values.yaml")
     if not ref.exists():
         pytest.skip("reference_values.yaml not available")
