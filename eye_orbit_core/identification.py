@@ -9,7 +9,7 @@ tension_<m>_N columns are not used). Measured numbers and limits: docs/identific
 Formulation
 -----------
 * What the recorded activations mean. A pretension is set in the model by the resting
-  activations (experiments/rest.py: the activations that give each rectus its pretension with
+  activations (equilibrium.py: the activations that give each rectus its pretension with
   the line of sight primary). If the recorded activations were taken as absolute, the first
   sample alone would fix the pretensions (the rest relation a_rest(p) inverted at t0: no
   trajectory needed), and any other p would start the eye out of equilibrium, so the fit
@@ -31,11 +31,12 @@ Formulation
   forward model steps from t_k to t_k+1 with a(t_k+1; p). With p equal to the recording's
   pretensions, this repeats the recorded run (to the CSV's 10 significant digits).
 * Resting equilibria. Each candidate p needs its own rest: the same weighted least-squares
-  problem as rest.run (RestSolver.residual), solved by Gauss-Newton with forward-difference
-  Jacobians re-differenced after every step above 1e-5, from the nearest rest already solved
-  moved by one Gauss-Newton step of the new targets with that rest's Jacobian (activations ->
-  tensions, gaze). About 8-18 static solves instead of rest.run's 40-60 from the uniaxial guess,
-  and the same minimiser: rest.run's Levenberg-Marquardt started from it moves it by 5e-11 in
+  problem as equilibrium.solve (RestSolver.residual, with p as its targets), solved by
+  Gauss-Newton with forward-difference Jacobians re-differenced after every step above 1e-5,
+  from the nearest rest already solved moved by one Gauss-Newton step of the new targets with
+  that rest's Jacobian (activations -> tensions, gaze). About 8-18 static solves instead of
+  equilibrium.solve's 40-60 from the uniaxial guess, and the same minimiser: its
+  Levenberg-Marquardt started from it moves it by 5e-11 in
   activation, and two different warm-start paths to SR/IR = 100 mN agree to 5e-11 (trajectories
   to 2e-10 deg). The Jacobian must be fresh at the end: kept from 1e-3 away it shifted the
   fixed point by 8e-5 (0.08 mN of pretension, seen as a bias of the recovery). One FE model and
@@ -70,7 +71,7 @@ from pathlib import Path
 import numpy as np
 
 from . import config as config_mod
-from .experiments.rest import GAZE_WEIGHT_DEG, TENSION_WEIGHT, RestSolver
+from .equilibrium import GAZE_WEIGHT_DEG, TENSION_WEIGHT, RestSolver
 from .gaze import fick_angles
 from .simulation import Simulation
 
@@ -241,7 +242,7 @@ class PretensionModel:
         cfg = parameter_set if isinstance(parameter_set, dict) else config_mod.load(parameter_set)
         cfg = copy.deepcopy(cfg)
         self.nominal = dict(cfg["muscle"]["pretension"])
-        # the parameter set's own rest (rest.run or its disk cache): the first warm start
+        # the parameter set's own rest (equilibrium.solve or its disk cache): the first warm start
         # one FE model serves every candidate: the pretension enters only through the rest, which
         # simulate() swaps in with Simulation.use_rest
         self.sim = Simulation(model, cfg, eye=eye, dt=dt, progress=rest_progress)
@@ -295,17 +296,13 @@ class PretensionModel:
             x0 = np.array([start_acts[m] for m in self.muscles])
         x0 = np.clip(x0, 1e-6, 1.0)
         m = self.model
-        m.cfg["muscle"]["pretension"].update(p)   # what RestSolver.residual reads
-        rs = RestSolver(m, steps=1)
-        rs.state = start_state.copy()
-        m.activation_path = None
-        m.set_activations(start_acts)
+        rs = RestSolver(m, pretension=p, steps=1, start=(start_acts, start_state))
         x, jac, last_step = self._gauss_newton_rest(rs, x0)
         state = rs.state   # the equilibrium at x (the last one solved)
         acts = {k: float(v) for k, v in zip(self.muscles, x)}
         unweight = 1.0 / self._weights(pv)
         rest = _Rest(pv, acts, state, unweight[:, None] * jac,
-                     np.array([m.muscle_tensions(state)[k] for k in self.muscles]), np.asarray(m.gaze_deg(state)),
+                     np.array([rs.tensions(state)[k] for k in self.muscles]), np.asarray(m.gaze_deg(state)),
                      last_step)
         self._rests[key] = rest
         self.rest_solves += 1
@@ -315,12 +312,12 @@ class PretensionModel:
 
     @staticmethod
     def _gauss_newton_rest(rs, x0, tol=1e-8, refresh=1e-5, max_iterations=20):
-        """Minimise |RestSolver.residual|^2 (rest.run's objective) from x0: Gauss-Newton with a
-        forward-difference Jacobian (rest.run's relative step 1e-3), re-differenced after every
+        """Minimise |RestSolver.residual|^2 (equilibrium.solve's objective) from x0: Gauss-Newton with a
+        forward-difference Jacobian (equilibrium.solve's relative step 1e-3), re-differenced after every
         step larger than `refresh` (in activation), steps halved if the residual would grow.
-        Each evaluation is a static solve warm-started from the previous one, as in rest.run.
+        Each evaluation is a static solve warm-started from the previous one, as in equilibrium.solve.
         The Jacobian in use at the end was differenced within `refresh` of the solution, so the
-        fixed point is that of rest.run (which differences at the solution) to ~1e-7; a
+        fixed point is that of equilibrium.solve (which differences at the solution) to ~1e-7; a
         Jacobian kept from 1e-3 away shifts it by ~1e-5 (~0.01-0.1 mN of pretension: measured).
         Returns (x, Jacobian of the weighted residual, last step); rs.state is left at the
         equilibrium of x."""

@@ -5,6 +5,8 @@ intraconal and extraconal fat, and contact layers (any region whose name ends in
 "_contact"). Node sets: globe_surface (carried by the rigid globe), orbit_wall (fixed
 bone), <muscle>_origin (fixed at the annulus of Zinn) and <muscle>_insertion.
 """
+from contextlib import contextmanager
+
 import numpy as np
 from scipy.special import lambertw
 
@@ -88,7 +90,7 @@ class EyeModel:
         if g.get("retraction_stiffness", 0.0) > 0:  # along the primary line of sight (x) only
             self.problem.add_body_spring("globe", [g["retraction_stiffness"], 0.0, 0.0])
         self.activation = {m: 0.0 for m in self.muscles}  # physiological activation (or w_a for seed)
-        self.activation_path = None  # optional t -> {muscle: activation}, overrides `activation`
+        self._schedule = None  # t -> {muscle: activation} inside driven_by(), else the held `activation`
         for m in self.muscles:
             self.problem.set_activation(m, lambda t, m=m: self.w_a(m, t))
         self.problem.finalize()
@@ -104,10 +106,26 @@ class EyeModel:
             nodes = np.unique(self._muscle_asm[m].tets)
             self._distal[m] = nodes[r[nodes] < self.cfg["globe"]["radius"] + self.SECTION_GAP]
 
-    def w_a(self, m, t=None):
-        a = self.activation_path(t)[m] if (self.activation_path is not None and t is not None) \
-            else self.activation[m]
+    def w_a(self, m, t=None, activations=None):
+        """The law's w_a of muscle m: from the schedule at time t inside driven_by(), else from
+        `activations` (default: the held ones)."""
+        if self._schedule is not None and t is not None:
+            a = self._schedule(t)[m]
+        else:
+            a = (self.activation if activations is None else activations)[m]
         return activation_to_wa(a, self.cfg["muscle"])
+
+    @contextmanager
+    def driven_by(self, schedule):
+        """Within the block the FE problem takes its activations from schedule(t) -> {muscle: a}
+        (e.g. a ramp along a static solve's pseudo-time) instead of the held ones; afterwards,
+        also when the block fails, the model is as it was."""
+        previous = self._schedule
+        self._schedule = schedule
+        try:
+            yield self
+        finally:
+            self._schedule = previous
 
     def muscle_area(self, m):
         """Mean reference cross-section (m^2): muscle volume over its reference path length."""
@@ -147,21 +165,22 @@ class EyeModel:
             self.activation[m] = float(a)
 
     # ------------------------------------------------------------------ outputs
-    def muscle_forces(self, state):
+    def muscle_forces(self, state, activations=None):
         """Force vector (N) each muscle pulls its globe-wrapping part with: its tension (elastic,
-        active and rate-dependent stresses: force-velocity and viscosity; no inertia)."""
+        active and rate-dependent stresses: force-velocity and viscosity; no inertia), at
+        `activations` (default: the held ones)."""
         u, v, _ = self.problem.node_fields(state, dynamic=True)
         out = {}
         z = np.zeros_like(u)
         for m in self.muscles:
             asm = self._muscle_asm[m]
-            asm.activation[:] = self.w_a(m)
+            asm.activation[:] = self.w_a(m, activations=activations)
             f, _, _ = asm.assemble(u, v, z, want_K=False)
             out[m] = -f[self._distal[m]].sum(axis=0)
         return out
 
-    def muscle_tensions(self, state):
-        return {m: float(np.linalg.norm(v)) for m, v in self.muscle_forces(state).items()}
+    def muscle_tensions(self, state, activations=None):
+        return {m: float(np.linalg.norm(v)) for m, v in self.muscle_forces(state, activations).items()}
 
     def gaze(self, state):
         return gaze(state.bodies[0].R)

@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .equilibrium import ramp
+from .integrators import NewtonSettings, StaticSolver
 from .movements import THRESHOLD
 
 EDGE = 2e-3  # s, rise/fall time of every activation change
@@ -211,25 +213,14 @@ class SaccadePlanner:
     def static_state(self, activations):
         """The static equilibrium with `activations`, walked from the last one found (the
         secant's candidates are close to each other) or from rest."""
-        from .integrators import NewtonSettings, StaticSolver
         sim = self.sim
         m = sim.model
         start, s = self._last_static or (sim.rest_activations, sim.rest_state)
         s = s.copy()
         s.t = 0.0
-
-        def ramp(t):
-            x = min(max(t, 0.0), 1.0)
-            return {k: start[k] + (activations[k] - start[k]) * x for k in start}
-
-        saved = (m.activation_path, dict(m.activation))
-        m.activation_path = ramp
-        try:
-            solver = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True))
+        solver = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True))
+        with m.driven_by(ramp(start, activations)):
             s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)
-        finally:
-            m.activation_path = saved[0]
-            m.set_activations(saved[1])
         self.static_solves += 1
         self._last_static = (dict(activations), s)
         return s

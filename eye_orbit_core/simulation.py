@@ -2,7 +2,7 @@
 controller or eye head reads. What the ROS node, replay and the saccade experiments share,
 so that they step the same physics the same way (bit-for-bit, for replay).
 
-The resting equilibrium (rest.run: a Levenberg-Marquardt search over activations, ~30 s on
+The resting equilibrium (equilibrium.solve: a Levenberg-Marquardt search over activations, ~30 s on
 the coarse mesh, minutes on the paper mesh) is cached on disk, keyed by a hash of the mesh,
 the parameter set and the eye; a cached rest is re-checked by one static solve.
 """
@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from . import config as config_mod
+from . import equilibrium
 from . import eye_geometry, units
 from .gaze import fick_angles, line_of_sight
 from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, StaticSolver
@@ -128,23 +129,23 @@ class Simulation:
         return h.hexdigest()[:16]
 
     def _resting(self, use_cache, progress):
-        from .experiments import rest
         path = cache_dir() / f"rest-{self.model_hash}.npz"
         m = self.model
         if use_cache and path.is_file():
             try:
                 d = np.load(path)
                 acts = {k: float(v) for k, v in zip(self.muscles, d["activations"])}
-                m.set_activations(acts)
                 s = m.problem.initial_state(0.0)
                 s.u[:] = d["u"]
                 s.bodies[0].c, s.bodies[0].R = d["c"].copy(), d["R"].copy()
-                s = StaticSolver(m.problem).solve(s, 0.0, steps=1)  # re-check: one Newton solve
+                with m.driven_by(lambda t: acts):  # re-check: one Newton solve
+                    s = StaticSolver(m.problem).solve(s, 0.0, steps=1)
+                m.set_activations(acts)
                 return acts, s
             except (OSError, KeyError, ValueError, ConvergenceError):
                 pass  # a stale or broken cache entry: recompute
-        result, s = rest.run(m, progress=progress)
-        acts = result["rest_activations"]
+        rest = equilibrium.solve(m, progress=progress)
+        acts, s = rest.activations, rest.state
         m.set_activations(acts)
         if use_cache:
             try:
@@ -168,7 +169,6 @@ class Simulation:
         self.state.v[:] = 0.0
         self.state.vdot[:] = 0.0
         self.state.a[:] = 0.0
-        self.model.activation_path = None
         self.model.set_activations(self.rest_activations)
         self._lengths = self.model.muscle_lengths(self.state)
         self._length_rates = {k: 0.0 for k in self.muscles}

@@ -38,23 +38,22 @@ def run(model, side, force=0.2, steps=10, progress=None, writer=None):
     t0 = time.perf_counter()
     pb = model.problem
     solver = StaticSolver(pb, NewtonSettings(max_iterations=40))
-    saved = dict(model.activation)
-    model.set_activations({m: 0.0 for m in model.muscles})
+    passive = {m: 0.0 for m in model.muscles}
     p, d = limbus_point_and_direction(model, side)
     load = pb.add_body_force(0, lambda t: force * d * min(max(t, 0.0), 1.0), point=p)
     curve = []
     try:
-        s = pb.initial_state(t=0.0)
-        for k in range(1, steps + 1):
-            s = solver.solve(s, k / steps, steps=1)
-            curve.append((force * k / steps, float(np.degrees(model.gaze(s)["fick_rad"][0]))))
-            if writer is not None:
-                writer.write(s)
-            if progress:
-                progress(k, steps)
+        with model.driven_by(lambda t: passive):  # the writer records these activations too
+            s = pb.initial_state(t=0.0)
+            for k in range(1, steps + 1):
+                s = solver.solve(s, k / steps, steps=1)
+                curve.append((force * k / steps, float(np.degrees(model.gaze(s)["fick_rad"][0]))))
+                if writer is not None:
+                    writer.write(s)
+                if progress:
+                    progress(k, steps)
     finally:
         pb.remove_body_force(load)
-        model.set_activations(saved)
     arm = s.bodies[0].R @ (p - model.globe.centre)
     torque = np.cross(arm, force * d)[2]  # about z, N m
     rotation = curve[-1][1]

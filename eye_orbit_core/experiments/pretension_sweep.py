@@ -2,7 +2,7 @@
 (SR, IR) pretensioned to 80 and to 100 mN. The paper reports that the vertical displacement
 grows with the vertical pretension while the horizontal motion is unchanged.
 
-Each case has its own resting equilibrium (rest.run finds the activations for its
+Each case has its own resting equilibrium (equilibrium.solve finds the activations for its
 pretension); the horizontal muscles then follow the same activation profile (the baseline
 case's), the vertical recti hold their own resting activations.
 """
