@@ -3,7 +3,6 @@ import argparse
 import json
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -53,30 +52,19 @@ def _material_curve(args):
             json.dump({"parameter_set": args.parameter_set, "activation": args.activation, "w_a": w_a,
                        "stretch": [r[0] for r in rows], "nominal_stress_Pa": [r[1] for r in rows]}, f, indent=1)
     if args.plot:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        fig, ax = plt.subplots(figsize=(5, 3.5))
-        ax.plot([r[0] for r in rows], [r[1] for r in rows], "o-")
-        ax.set_xlabel("fibre stretch (-)")
-        ax.set_ylabel("nominal fibre stress (Pa)")
-        ax.set_title(f"{args.parameter_set}, w_a = {args.activation:g}")
-        ax.grid(True, alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(args.plot, dpi=120)
+        from .experiments import plots
+        plots.material_curve([r[0] for r in rows], [r[1] for r in rows], args.plot,
+                             f"{args.parameter_set}, w_a = {args.activation:g}")
     return 0
 
 
 def _demo(args):
     from .demo import muscle_block
-
-    def progress(k, n):
-        if k % max(1, n // 10) == 0 or k == n:
-            print(f"  step {k}/{n}", file=sys.stderr, flush=True)
-
+    from .experiments.run_one import progress_bar
     print("eye-orbit demo: activated muscle block contracting against an 80 mN load "
           "(static rest, then generalized-alpha dynamics)", flush=True)
-    s = muscle_block(duration=args.duration, dt=args.dt, progress=progress)
+    with progress_bar("demo: time steps") as progress:
+        s = muscle_block(duration=args.duration, dt=args.dt, progress=progress)
     keys = ["elements", "dofs", "load_N", "rest_stretch", "final_stretch", "shortening_mm",
             "peak_shortening_velocity_mm_s", "final_elastic_end_force_N", "steps", "dt_s",
             "newton_iterations_mean", "newton_iterations_max", "static_solve_s", "wall_time_s",
@@ -116,474 +104,21 @@ def _mesh(args):
     return 0
 
 
-def _status(prefix):
-    t0 = time.perf_counter()
-
-    def report(k, n=None):
-        tail = f"{k}/{n}" if n else f"{k}"
-        print(f"  {prefix} {tail}  ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-    return report
-
-
 def _experiment(args):
-    """Dispatch; every single experiment's JSON is stamped with the git commit of the code as
-    it was when the experiment started (the tree may change during an hour-long run)."""
-    from .experiments import report
-    if args.name == "all":
-        return _experiment_all(args)
-    if args.name == "report":
-        return _experiment_report(args)
-    commit = getattr(args, "git_commit", None) or report.git_commit()
-    run = {"main-sequence": _experiment_main_sequence, "saccade": _experiment_saccade,
-           "fat-deformation": _experiment_sweep, "fat-modulus-sweep": _experiment_sweep,
-           "pretension-sweep": _experiment_sweep}.get(args.name, _experiment_static)
-    path = os.path.join(args.out, f"{args.name}.json")
+    """`experiment NAME|all|report` (experiments/run_one.py, run_all.py)."""
+    from .experiments import run_all, run_one
+    opts = run_one.Options(name=args.name, out=args.out, model=args.model, parameter_set=args.parameter_set,
+                           amplitude=args.amplitude, direction=args.direction, amplitudes=args.amplitudes,
+                           dt=args.dt, profile=args.profile)
+    run = {"all": run_all.run_all, "report": run_all.rebuild_report}.get(args.name, run_one.run)
     try:
-        code = run(args)
-    except SystemExit as e:
-        # a failed run leaves NAME.json saying why (the report shows it as failed, not as
-        # "not run"), unless the output directory itself is the problem
-        if isinstance(e.code, str) and os.path.isdir(args.out):
-            with open(path, "w") as f:
-                json.dump({"error": e.code, "model": args.model, "parameter_set": args.parameter_set,
-                           "git_commit": commit}, f, indent=1)
-        raise
-    if code in (0, STOPPED_EARLY):
-        report.stamp(path, commit)
-    return code
-
-
-def _experiment_static(args):
-    """rest and forced-duction: JSON, XDMF series, and the forced-duction plot."""
-    from . import eye_geometry
-    from .config import ConfigError
-    from .model import EyeModel
-    try:
-        mesh = eye_geometry.load(args.model)
-        model = EyeModel(mesh, args.parameter_set)
-    except (ConfigError, ValueError, FileNotFoundError) as e:
-        raise SystemExit(f"eye-orbit experiment: {e}")
-    os.makedirs(args.out, exist_ok=True)
-    meta = {"experiment": args.name, "model": args.model, "parameter_set": args.parameter_set,
-            "elements": mesh.n_elements, "dofs": model.problem.n_dofs}
-    print(f"eye-orbit experiment {args.name}: model {args.model} ({mesh.n_elements} tets), "
-          f"parameter set {args.parameter_set}", flush=True)
-    from .export import SeriesWriter
-    if args.name == "rest":
-        from .experiments import rest
-        result, state = rest.run(model, progress=_status("static solve"))
-        with SeriesWriter(os.path.join(args.out, "rest.xdmf"), model.problem) as w:
-            w.write(state)
-        result = {**meta, **result}
-        print("  tensions (N): " + ", ".join(f"{k} {v:.4f}" for k, v in result["muscle_tension_N"].items()))
-        print("  gaze (deg, yaw/pitch/roll): " + ", ".join(f"{v:.4f}" for v in result["gaze_deg"]))
-        print(f"  targets: {result['meets_targets']}")
-    else:
-        from .experiments import forced_duction
-        result = dict(meta)
-        for side in ("nasal", "temporal"):
-            with SeriesWriter(os.path.join(args.out, f"forced-duction-{side}.xdmf"), model.problem) as w:
-                r = forced_duction.run(model, side, progress=_status(f"{side} load step"), writer=w)
-            result[f"stiffness_{side}_Nmm_per_deg"] = r["stiffness_Nmm_per_deg"]
-            result[side] = r
-            print(f"  {side}: {r['rotation_deg']:.3f} deg under {r['torque_Nmm']:.3f} N*mm -> "
-                  f"{r['stiffness_Nmm_per_deg']:.4f} N*mm/deg")
-        result["collins_1981_Nmm_per_deg"] = {"nasal": [0.090, 0.192], "temporal": [0.087, 0.135]}
-        result["within_collins"] = {
-            side: bool(lo <= result[f"stiffness_{side}_Nmm_per_deg"] <= hi)
-            for side, (lo, hi) in result["collins_1981_Nmm_per_deg"].items()}
-        _plot_forced_duction(result, os.path.join(args.out, "forced-duction.png"))
-    path = os.path.join(args.out, f"{args.name}.json")
-    with open(path, "w") as f:
-        json.dump(result, f, indent=1)
-    print(f"  wrote {path} (and .xdmf/.h5 result series for ParaView)")
-    return 0
-
-
-def _load_profile(args):
-    """--profile: the ActivationProfile in a saccade.json (key "profile") or a profile's JSON; None
-    without the option."""
-    if not getattr(args, "profile", None):
-        return None
-    from .saccade import ActivationProfile
-    try:
-        with open(args.profile) as f:
-            data = json.load(f)
-        prof = ActivationProfile.from_dict(data.get("profile", data))
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-        raise SystemExit(f"eye-orbit experiment {args.name}: --profile {args.profile}: not an activation profile "
-                         f"({type(e).__name__}: {e})")
-    prof.info["source"] = os.path.abspath(args.profile)
-    return prof
-
-
-def _experiment_saccade(args):
-    import os
-    import numpy as np
-    from .config import ConfigError
-    from .experiments import MAX_CUTS, saccade
-    from .saccade import OutOfRange
-    from .simulation import Simulation
-    if not 0 < args.amplitude <= 40:
-        raise SystemExit(f"eye-orbit experiment saccade: --amplitude must be in (0, 40] deg, got {args.amplitude}")
-    profile = _load_profile(args)
-    try:
-        sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
-                         progress=_status("resting equilibrium, static solve"), max_cuts=MAX_CUTS)
-    except (ConfigError, ValueError, FileNotFoundError) as e:
-        raise SystemExit(f"eye-orbit experiment saccade: {e}")
-    os.makedirs(args.out, exist_ok=True)
-    print(f"eye-orbit experiment saccade: model {args.model}, parameter set {args.parameter_set}, "
-          f"dt {sim.dt * 1e3:g} ms", flush=True)
-    from .integrators import ConvergenceError
-    try:
-        result, series = saccade.run(sim, args.amplitude, args.direction, progress=_every(_status("step"), 10),
-                                     profile=profile)
-    except (OutOfRange, ConvergenceError) as e:
-        raise SystemExit(f"eye-orbit experiment saccade: {e}")
-    base = os.path.join(args.out, "saccade")
-    with open(base + ".json", "w") as f:
-        json.dump(result, f, indent=1)
-    cols = ["t_s", "yaw_rad", "pitch_rad", "roll_rad"] + [f"tension_{m}_N" for m in sim.muscles] + \
-        [f"activation_{m}" for m in sim.muscles]
-    data = np.column_stack([series["t"], series["fick"]] + [series["tension"][m] for m in sim.muscles] +
-                           [series["activation"][m] for m in sim.muscles])
-    np.savetxt(base + ".csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
-    _plot_saccade(series, result, base + ".png")
-    print(f"  amplitude {result['amplitude_deg']:.2f} deg, duration {result['duration_ms'] or float('nan'):.1f} ms, "
-          f"peak velocity {result['peak_velocity_deg_s']:.0f} deg/s, overshoot {result['overshoot_deg']:.2f} deg")
-    print("  peak tensions (N): " + ", ".join(f"{k} {v:.3f}" for k, v in result["peak_force_N"].items()))
-    print(f"  final gaze (deg): {', '.join(f'{v:.2f}' for v in result['final_gaze_deg'])}")
-    print(f"  wrote {base}.json, .csv, .png")
-    return _stopped_early(args.name, result)
-
-
-def _experiment_sweep(args):
-    """fat-deformation, fat-modulus-sweep, pretension-sweep: JSON, CSV and a plot each."""
-    import csv
-    import os
-    import numpy as np
-    from .config import ConfigError
-    from .integrators import ConvergenceError
-    from .saccade import OutOfRange
-    os.makedirs(args.out, exist_ok=True)
-    base = os.path.join(args.out, args.name)
-    print(f"eye-orbit experiment {args.name}: model {args.model}, parameter set {args.parameter_set}", flush=True)
-    try:
-        if args.name == "fat-deformation":
-            from .experiments import fat_deformation
-            from .simulation import Simulation
-            sim = Simulation(args.model, args.parameter_set, progress=_status("resting equilibrium, static solve"))
-            result = fat_deformation.run(sim, progress=_status("gaze position"))
-            rows = result["points"]
-            for band, b in result["bands"].items():
-                print(f"  {band} mm behind the sclera: fraction 3D {b['fraction_3d_mean']:.3f}, "
-                      f"2D {b['fraction_2d_mean']:.3f} (target {b['target'][0]}-{b['target'][1]})")
-        elif args.name == "fat-modulus-sweep":
-            from .experiments import fat_modulus_sweep
-            result, runs = fat_modulus_sweep.run(args.model, args.parameter_set, args.amplitude, args.direction,
-                                                 progress=_status("case"), profile=_load_profile(args))
-            rows = [{k: v for k, v in c.items() if not isinstance(v, (dict, list))} for c in result["cases"]]
-            for c in result["cases"]:
-                print(f"  E {c['intraconal_E_Pa']:.0f} Pa: gaze difference {c['gaze_difference_max_rad']:.2e} rad, "
-                      f"fat rotation difference {c['fat_rotation_difference_rad']}")
-            _plot_runs({f"E = {E:.0f} Pa": r["series"] for E, r in sorted(runs.items())}, base + ".png",
-                       f"fat modulus sweep, {args.model} / {args.parameter_set}")
-        else:
-            from .experiments import pretension_sweep
-            result, series = pretension_sweep.run(args.model, args.parameter_set, args.amplitude, args.direction,
-                                                  progress=_status("case"), profile=_load_profile(args))
-            rows = result["cases"]
-            for c in rows:
-                print(f"  SR/IR {c['vertical_pretension_N'] * 1e3:.0f} mN: horizontal "
-                      f"{c['horizontal_displacement_deg']:.3f} deg, vertical {c['vertical_displacement_deg']:.3f} deg")
-            _plot_runs({f"SR/IR {T * 1e3:.0f} mN": s for T, s in series.items()}, base + ".png",
-                       f"pretension sweep, {args.model} / {args.parameter_set}")
-    except (ConfigError, ValueError, FileNotFoundError, OutOfRange, ConvergenceError) as e:
-        raise SystemExit(f"eye-orbit experiment {args.name}: {e}")
-    with open(base + ".json", "w") as f:
-        json.dump(result, f, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
-    rows = [{k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in r.items()} for r in rows]
-    with open(base + ".csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"  wrote {base}.json, .csv" + ("" if args.name == "fat-deformation" else ", .png"))
-    return _stopped_early(args.name, result)
-
-
-STOPPED_EARLY = 3  # exit status: the results were written, but a dynamic run stopped early
-
-
-def _stopped_early(name, result):
-    """Exit status of an experiment with this result: 0, or STOPPED_EARLY after saying which
-    of its runs stopped, when and why."""
-    from .experiments import report
-    stops = report.stops(result)
-    for st in stops:
-        print(f"eye-orbit experiment {name}: STOPPED EARLY at t = {st['t_s'] * 1e3:.1f} ms ({st['reason']}); "
-              f"the results are of the part that ran", flush=True)
-    return STOPPED_EARLY if stops else 0
-
-
-def _experiment_main_sequence(args):
-    """main-sequence: saccades of 5-30 deg in the four directions against human data."""
-    import csv
-    import os
-    from .config import ConfigError
-    from .experiments import MAX_CUTS, main_sequence
-    from .simulation import Simulation
-    try:
-        sim = Simulation(args.model, args.parameter_set, dt=args.dt * 1e-3 if args.dt else None,
-                         progress=_status("resting equilibrium, static solve"), max_cuts=MAX_CUTS)
-    except (ConfigError, ValueError, FileNotFoundError) as e:
-        raise SystemExit(f"eye-orbit experiment main-sequence: {e}")
-    if sim.cfg["parameter_set"] == "seed":
-        raise SystemExit("eye-orbit experiment main-sequence: the seed set has no saccade planner (its saccade "
-                         "is the paper's ramp); use the calibrated set")
-    os.makedirs(args.out, exist_ok=True)
-    base = os.path.join(args.out, "main-sequence")
-    dirs = [args.direction] if args.direction else ["right", "left", "up", "down"]
-    amplitudes = args.amplitudes or main_sequence.AMPLITUDES_DEG
-    print(f"eye-orbit experiment main-sequence: model {args.model}, parameter set {args.parameter_set}, "
-          f"directions {', '.join(dirs)}", flush=True)
-    cols = ["direction", "requested_amplitude_deg", "amplitude_deg", "duration_ms", "duration_reference_ms",
-            "peak_velocity_deg_s", "peak_agonist_force_N", "overshoot_deg", "pulse_activation", "pulse_s",
-            "lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "error"]
-
-    def write(result):  # after every case: a stopped run keeps what it finished ("complete": false)
-        with open(base + ".json", "w") as f:
-            json.dump(result, f, indent=1)
-        with open(base + ".csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-            w.writeheader()
-            w.writerows(result["cases"])
-
-    result, _ = main_sequence.run(sim, amplitudes=amplitudes, directions=dirs, progress=_status("saccade"),
-                                  on_case=write)
-    write(result)
-    for c in result["cases"]:
-        if "error" in c:
-            print(f"  {c['direction']:5s} {c['requested_amplitude_deg']:4.0f} deg: {c['error']}")
-        else:
-            print(f"  {c['direction']:5s} {c['requested_amplitude_deg']:4.0f} deg: {c['amplitude_deg']:5.2f} deg, "
-                  f"{c['duration_ms'] or float('nan'):5.1f} ms (ref {c['duration_reference_ms']:.0f}), "
-                  f"{c['peak_velocity_deg_s']:4.0f} deg/s (ref {c['velocity_band_deg_s'][0]:.0f}-"
-                  f"{c['velocity_band_deg_s'][1]:.0f}), {c['agonist']} {c['peak_agonist_force_N']:.3f} N")
-    print(f"  all met: {result['all_met']}")
-    _plot_main_sequence(result, base + ".png")
-    print(f"  wrote {base}.json, .csv, .png")
-    return 0
-
-
-def _plot_main_sequence(result, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from .experiments.report import peak_velocity_band
-    from .saccade import main_sequence_duration
-    a = np.linspace(3, 32, 60)
-    band = np.array([peak_velocity_band(x) for x in a])
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    ax1.fill_between(a, band[:, 0], band[:, 1], color="0.85", label="human (Bahill 1975, Baloh 1975)")
-    ax2.plot(a, main_sequence_duration(a) * 1e3, "k--", label="human: 2.2 ms/deg A + 21 ms")
-    for d, mk in zip(("right", "left", "up", "down"), "o^sv"):
-        cs = [c for c in result["cases"] if c["direction"] == d and "error" not in c]
-        if cs:
-            ax1.plot([c["amplitude_deg"] for c in cs], [c["peak_velocity_deg_s"] for c in cs], mk + "-", label=d)
-            ax2.plot([c["amplitude_deg"] for c in cs], [c["duration_ms"] or np.nan for c in cs], mk + "-", label=d)
-    ax1.set_xlabel("amplitude (deg)")
-    ax1.set_ylabel("peak velocity (deg/s)")
-    ax2.set_xlabel("amplitude (deg)")
-    ax2.set_ylabel("duration (ms, 5 % of peak speed)")
-    for ax in (ax1, ax2):
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("main sequence")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _experiment_all(args):
-    """`experiment all`: every experiment in turn into one directory, each exactly as its own
-    command writes it (the same functions, on a copy of the arguments), then DIR/report.md
-    (experiments/report.py). A failed experiment is recorded in the report and the others
-    still run; the exit status is then 1."""
-    import contextlib
-    import copy
-    import os
-    import traceback
-    from .experiments import report
-    os.makedirs(args.out, exist_ok=True)
-    names = report.EXPERIMENTS
-    commit = report.git_commit()  # the code that runs: the tree may change during the run
-    results, failed, stopped, t0 = {}, [], [], time.perf_counter()
-    for i, name in enumerate(names, 1):
-        for f in report.OUTPUTS[name]["data"] + report.OUTPUTS[name]["plots"]:
-            with contextlib.suppress(FileNotFoundError):  # an earlier run's files must not stand in for this one's
-                os.remove(os.path.join(args.out, f))
-        print(f"eye-orbit experiment all: [{i}/{len(names)}] {name} "
-              f"(elapsed {time.perf_counter() - t0:.0f} s)", flush=True)
-        sub = copy.copy(args)
-        sub.name = name
-        sub.git_commit = commit
-        t1 = time.perf_counter()
-        try:
-            code = _experiment(sub)
-            if code not in (0, STOPPED_EARLY):
-                raise SystemExit(f"eye-orbit experiment {name}: exit status {code}")
-            with open(os.path.join(args.out, f"{name}.json")) as f:
-                results[name] = json.load(f)
-            outcome = "done" if code == 0 else "stopped early (results of the part that ran)"
-            if code:
-                stopped.append(name)
-        except (SystemExit, Exception) as e:  # SystemExit, ConvergenceError, OutOfRange, ...
-            if isinstance(e, SystemExit):
-                msg = e.code if isinstance(e.code, str) else f"eye-orbit experiment {name}: exit status {e.code}"
-            else:
-                traceback.print_exc()
-                msg = f"{type(e).__name__}: {e}"
-            results[name] = {"error": msg}
-            failed.append(name)
-            outcome = f"FAILED ({msg})"
-        print(f"eye-orbit experiment all: [{i}/{len(names)}] {name} {outcome} in {time.perf_counter() - t1:.0f} s "
-              f"(elapsed {time.perf_counter() - t0:.0f} s)", flush=True)
-    meta = {"model": args.model, "parameter_set": args.parameter_set, "amplitude_deg": args.amplitude,
-            "direction": args.direction, "dt_ms": args.dt, "git_commit": commit,
-            "command": _experiment_all_command(args)}
-    path = report.write_report(args.out, results, meta)
-    met, judged = report.met_count(results)
-    print(f"eye-orbit experiment all: {len(names) - len(failed)}/{len(names)} experiments ran"
-          + (f" (failed: {', '.join(failed)})" if failed else "")
-          + (f" (stopped early: {', '.join(stopped)})" if stopped else "") + f", {met}/{judged} targets met; "
-          f"wrote {path} (total {time.perf_counter() - t0:.0f} s)", flush=True)
-    return 1 if failed or stopped else 0
-
-
-def _experiment_report(args):
-    """`experiment report`: DIR/report.md from the experiments' JSON files already in DIR (run
-    one by one, or an `experiment all` that was stopped); absent ones are "not run"."""
-    from .experiments import report
-    if not os.path.isdir(args.out):
-        raise SystemExit(f"eye-orbit experiment report: {args.out} is not a directory")
-    results, commits = {}, set()
-    for name in report.EXPERIMENTS:
-        path = os.path.join(args.out, f"{name}.json")
-        if not os.path.isfile(path):
-            continue
-        try:
-            with open(path) as f:
-                results[name] = json.load(f)
-        except (OSError, ValueError) as e:
-            results[name] = {"error": f"{path} is unreadable: {e}"}
-            continue
-        commits.add(results[name].get("git_commit") or "not recorded")
-    if not results:
-        raise SystemExit(f"eye-orbit experiment report: no experiment JSON in {args.out} "
-                         f"(expected {', '.join(n + '.json' for n in report.EXPERIMENTS)})")
-    first = next((r for r in results.values() if "error" not in r), {})
-    model, pset = first.get("model", args.model), first.get("parameter_set", args.parameter_set)
-    meta = {"model": model, "parameter_set": pset,   # what the results were made with, not the defaults
-            "git_commit": ", ".join(sorted(commits)),
-            "command": " ; ".join(f".venv/bin/eye-orbit experiment {n} --model {model} --parameter-set "
-                                  f"{pset} --out {args.out}" for n in results)
-            + f" ; .venv/bin/eye-orbit experiment report --out {args.out}"}
-    path = report.write_report(args.out, results, meta)
-    met, judged = report.met_count(results)
-    print(f"eye-orbit experiment report: {len(results)}/{len(report.EXPERIMENTS)} experiments found, "
-          f"{met}/{judged} targets met; wrote {path}")
-    return 0
-
-
-def _experiment_all_command(args):
-    """The command that regenerates an `experiment all` directory (no dates: deterministic)."""
-    import shlex
-    cmd = [".venv/bin/eye-orbit", "experiment", "all", "--model", args.model, "--parameter-set",
-           args.parameter_set, "--out", args.out, "--amplitude", f"{args.amplitude:g}"]
-    if args.direction:
-        cmd += ["--direction", args.direction]
-    if args.dt:
-        cmd += ["--dt", f"{args.dt:g}"]
-    return " ".join(shlex.quote(c) for c in cmd)
-
-
-def _plot_runs(series_by_label, path, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    fig, ax = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
-    for label, s in series_by_label.items():
-        ax[0].plot(s["t"] * 1e3, np.degrees(s["fick"][:, 0]), label=label)
-        ax[1].plot(s["t"] * 1e3, np.degrees(s["fick"][:, 1]), label=label)
-    ax[0].set_ylabel("horizontal: yaw (deg)")
-    ax[1].set_ylabel("vertical: pitch (deg)")
-    ax[1].set_xlabel("time (ms)")
-    ax[0].set_title(title)
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _every(report, k):
-    return lambda i, n: report(i, n) if i % k == 0 or i == n else None
-
-
-def _plot_saccade(series, result, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from .movements import speed
-    t = series["t"] * 1e3
-    fig, ax = plt.subplots(4, 1, figsize=(6, 9), sharex=True)
-    for i, name in enumerate(("yaw", "pitch", "roll")):
-        ax[0].plot(t, np.degrees(series["fick"][:, i]), label=name)
-    ax[0].set_ylabel("Fick angle (deg)")
-    ax[0].legend()
-    ax[1].plot(t, np.degrees(speed(series["t"], series["line_of_sight"])))
-    ax[1].set_ylabel("gaze speed (deg/s)")
-    for m, v in series["tension"].items():
-        ax[2].plot(t, v, label=m)
-    ax[2].set_ylabel("tension (N)")
-    ax[2].legend(ncol=4)
-    for m, v in series["activation"].items():
-        ax[3].plot(t, v, label=m)
-    ax[3].set_ylabel("activation (-)")
-    ax[3].set_xlabel("time (ms)")
-    ax[0].set_title(f"saccade, {result['model']} / {result['parameter_set']}: "
-                    f"{result['amplitude_deg']:.1f} deg, {result['peak_velocity_deg_s']:.0f} deg/s"
-                    + (f" (stopped at {result['stopped']['t_s'] * 1e3:.0f} ms)" if result.get("stopped") else ""))
-    for a in ax:
-        a.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _plot_forced_duction(result, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    for side in ("nasal", "temporal"):
-        c = result[side]["force_rotation_curve"]
-        ax.plot([abs(p["rotation_deg"]) for p in c], [p["force_N"] * 1e3 for p in c], "o-", label=side)
-    ax.set_xlabel("rotation (deg)")
-    ax.set_ylabel("limbal force (mN)")
-    ax.set_title(f"forced duction, {result['model']} / {result['parameter_set']}")
-    ax.legend()
-    ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+        return run(opts)
+    except run_one.ExperimentError as e:
+        raise SystemExit(str(e))
 
 
 def _fit_passive(args):
+    from .experiments.run_one import progress_bar
     from .fitting import fit_passive, plot_fit, read_length_tension
     try:
         lam, force = read_length_tension(args.data)
@@ -599,7 +134,8 @@ def _fit_passive(args):
         except ValueError:
             raise SystemExit(f"eye-orbit fit-passive: --fix takes NAME=VALUE, got {item!r}")
     try:
-        fit = fit_passive(lam, force, args.area_mm2 * 1e-6, fixed=fixed)
+        with progress_bar("fit: model evaluations") as progress:
+            fit = fit_passive(lam, force, args.area_mm2 * 1e-6, fixed=fixed, progress=progress)
     except ValueError as e:
         raise SystemExit(f"eye-orbit fit-passive: {e}")
     print(f"# passive fit of {len(lam)} points, reference cross-section {args.area_mm2:g} mm^2")
@@ -620,6 +156,7 @@ def _identify_pretension(args):
     import os
     from . import identification as ident
     from .config import ConfigError, load
+    from .experiments.run_one import progress_bar
     from .integrators import ConvergenceError
     name = "eye-orbit identify-pretension"
     try:
@@ -639,9 +176,10 @@ def _identify_pretension(args):
           f"{traj.t[0] * 1e3:g}-{traj.t[-1] * 1e3:g} ms), model {args.model}, parameter set {args.parameter_set}",
           flush=True)
     try:
-        res = ident.identify(traj, muscles, args.model, args.parameter_set, eye=args.eye, initial=initial,
-                             relative=args.relative, progress=_status("simulation"),
-                             rest_progress=_status("resting equilibrium of the parameter set, static solve"))
+        with progress_bar("resting equilibrium of the parameter set: static solves") as rest_progress, \
+                progress_bar("identification: simulations") as progress:
+            res = ident.identify(traj, muscles, args.model, args.parameter_set, eye=args.eye, initial=initial,
+                                 relative=args.relative, progress=progress, rest_progress=rest_progress)
     except (ConfigError, ValueError, FileNotFoundError, ConvergenceError) as e:
         raise SystemExit(f"{name}: {e}")
     for m in muscles:

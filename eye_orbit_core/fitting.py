@@ -69,11 +69,12 @@ def _to_params(z, fixed):
     return out
 
 
-def fit_passive(stretch, force, area, initial=None, fixed=None):
+def fit_passive(stretch, force, area, initial=None, fixed=None, progress=None):
     """Least-squares fit of (alpha, beta, w0, mu) to (stretch, force) data.
 
     area: reference cross-section (m^2); initial: starting values (defaults: the seed
-    constants); fixed: parameters to hold. Standard errors from the Jacobian at the optimum.
+    constants); fixed: parameters to hold; progress(k): after each of the k evaluations of
+    the model curve (the total is not known). Standard errors from the Jacobian at the optimum.
     """
     fixed = dict(fixed or {})
     unknown = set(fixed) - set(PARAMETERS)
@@ -85,8 +86,15 @@ def fit_passive(stretch, force, area, initial=None, fixed=None):
     z0 = [np.log(start[p] / (1 - start[p])) if p == "w0" else np.log(start[p]) for p in names]
     scale = max(np.max(np.abs(force)), 1e-300)
 
+    evaluations = 0
+
     def residual(z):
-        return (passive_force(stretch, **_to_params(z, fixed), area=area) - force) / scale
+        nonlocal evaluations
+        r = (passive_force(stretch, **_to_params(z, fixed), area=area) - force) / scale
+        evaluations += 1
+        if progress:
+            progress(evaluations)
+        return r
 
     sol = least_squares(residual, z0, method="trf", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
                         max_nfev=2000)

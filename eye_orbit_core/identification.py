@@ -235,7 +235,9 @@ class _Rest:
 
 class PretensionModel:
     """The forward model: pretensions -> resting equilibrium -> the response to recorded
-    activation increments. Counts simulations, rest solves and static solves."""
+    activation increments. Counts simulations, rest solves and static solves.
+    progress(x): x simulations done, fractional within one (after each of its steps); also
+    called after each static solve of a candidate's rest (the total is not known)."""
 
     def __init__(self, model="coarse", parameter_set="calibrated", eye="left", dt=None, progress=None,
                  rest_progress=None):
@@ -296,7 +298,8 @@ class PretensionModel:
             x0 = np.array([start_acts[m] for m in self.muscles])
         x0 = np.clip(x0, 1e-6, 1.0)
         m = self.model
-        rs = RestSolver(m, pretension=p, steps=1, start=(start_acts, start_state))
+        rs = RestSolver(m, pretension=p, steps=1, start=(start_acts, start_state),
+                        progress=None if self.progress is None else lambda k, n=None: self.progress(self.simulations))
         x, jac, last_step = self._gauss_newton_rest(rs, x0)
         state = rs.state   # the equilibrium at x (the last one solved)
         acts = {k: float(v) for k, v in zip(self.muscles, x)}
@@ -398,11 +401,11 @@ class PretensionModel:
             sim.set_activations(a)
             sim.step(None if uniform else float(h[k]))
             sample(k + 1)
+            if self.progress:
+                self.progress(self.simulations + (k + 1) / (n - 1))
         self.simulations += 1
         self.clipped = clipped
         self.simulation_wall_time += time.perf_counter() - t0
-        if self.progress:
-            self.progress(self.simulations)
         if record:
             return {"t": t.copy(), "fick": fick, "clipped": clipped, **rec}
         return fick
@@ -458,8 +461,8 @@ def identify(trajectory, muscles=DEFAULT_MUSCLES, model="coarse", parameter_set=
     end, s (default: the whole trajectory); relative: fit the angles relative to their first
     sample (the movement only); fd_step: forward-difference step as a fraction of p
     (at least 1 mN); forward: a PretensionModel to reuse (its model, parameter set and eye win);
-    progress(k) is called after each simulation, rest_progress(k) during the parameter set's own
-    rest solve (only when it is not cached).
+    progress(x) reports the simulations done (PretensionModel), rest_progress(k) the static
+    solves of the parameter set's own rest solve (only when it is not cached).
     Returns an IdentificationResult."""
     t_wall = time.perf_counter()
     muscles = tuple(muscles)

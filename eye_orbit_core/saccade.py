@@ -183,6 +183,8 @@ class SaccadePlanner:
       main-sequence duration); then both muscles slide to the step with time constant `slide_tau`.
     Nothing is tuned per amplitude: the burst law, slide_tau and the search rule are the same
     for all (burst_gain and slide_tau were set once, on the 14 deg saccade, docs/validation.md).
+    progress(k) is called after each FE solve of the planning (static solve or time step; k
+    counts them; how many there will be is not known).
     """
 
     def __init__(self, sim, burst_gain=None, burst_scale_deg=BURST_SCALE_DEG, pulse_fraction=0.6,
@@ -204,6 +206,12 @@ class SaccadePlanner:
         self._steps = {}
         self._last_static = None  # (activations, state) of the last static solve
         self.static_solves = 0
+        self.solves = 0  # static solves and time steps: what progress(k) counts
+
+    def _solved(self):
+        self.solves += 1
+        if self.progress:
+            self.progress(self.solves)
 
     # ------------------------------------------------------------------ statics
     def _static_gaze(self, activations):
@@ -222,6 +230,7 @@ class SaccadePlanner:
         with m.driven_by(ramp(start, activations)):
             s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)
         self.static_solves += 1
+        self._solved()
         self._last_static = (dict(activations), s)
         return s
 
@@ -336,6 +345,7 @@ class SaccadePlanner:
             snaps[k] = sim.snapshot()
             sim.set_activations(probe(sim.t))
             sim.step()
+            self._solved()
             g = sim.model.gaze(sim.state)["fick_rad"][axis]
             peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
             g_prev = g
@@ -356,6 +366,7 @@ class SaccadePlanner:
             for _ in range(int(round(self.settle / dt))):
                 sim.set_activations(prof(sim.t))
                 sim.step()
+                self._solved()
                 steps_used += 1
                 g = sim.model.gaze(sim.state)["fick_rad"][axis]
                 if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
@@ -370,8 +381,6 @@ class SaccadePlanner:
         def trial(n):
             if n not in trials:
                 trials[n] = landing(n)
-                if self.progress:
-                    self.progress(len(trials))
             return trials[n]
 
         hi = n_max

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from eye_orbit_core import cli
-from eye_orbit_core.experiments import report
+from eye_orbit_core.experiments import report, run_one
+from eye_orbit_core.experiments.run_one import ExperimentError, Options
 from eye_orbit_core.integrators import ConvergenceError
 from eye_orbit_core.saccade import main_sequence_duration
 
@@ -259,15 +260,9 @@ def test_git_commit_flags_changed_code_not_changed_docs(tmp_path):
         subprocess.run(git + ["checkout", "-q", "--", rel], check=True)
 
 
-def test_all_is_an_experiment_name():
-    args = cli.build_parser().parse_args(["experiment", "all", "--model", "coarse", "--parameter-set", "seed",
-                                          "--out", "D"])
-    assert args.name == "all" and args.func is cli._experiment
-
-
 def test_all_runs_every_experiment_and_continues_after_a_failure(tmp_path, monkeypatch, capsys):
     """The orchestration with the experiments stubbed: every one is called once with a copy of
-    the arguments, a failing one (SystemExit, ConvergenceError) is recorded and the others
+    the options, a failing one (ExperimentError, ConvergenceError) is recorded and the others
     still run, stale files are removed, report.md is written, the exit status is 1."""
     out = tmp_path / "all"
     out.mkdir()
@@ -279,17 +274,16 @@ def test_all_runs_every_experiment_and_continues_after_a_failure(tmp_path, monke
         calls.append(args.name)
         assert args.out == str(out) and args.parameter_set == "seed"
         if args.name == "saccade":
-            raise SystemExit("eye-orbit experiment saccade: the recti reach -13.70 deg")
+            raise ExperimentError("eye-orbit experiment saccade: the recti reach -13.70 deg")
         if args.name == "fat-modulus-sweep":
             raise ConvergenceError("Newton did not converge")
         (out / f"{args.name}.json").write_text(json.dumps(results[args.name]))
         _write_pngs(out, [args.name])
         return 0
 
-    monkeypatch.setattr(cli, "_experiment", fake)
-    args = cli.build_parser().parse_args(["experiment", "all", "--parameter-set", "seed", "--out", str(out)])
-    assert cli._experiment_all(args) == 1
-    assert calls == list(report.EXPERIMENTS) and args.name == "all"
+    monkeypatch.setattr(run_one, "run", fake)
+    assert cli.main(["experiment", "all", "--parameter-set", "seed", "--out", str(out)]) == 1
+    assert calls == list(report.EXPERIMENTS)
     text = (out / "report.md").read_text()
     assert "the recti reach -13.70 deg" in text and "ConvergenceError: Newton did not converge" in text
     assert not (out / "saccade.json").exists() and not (out / "saccade.png").exists()
@@ -308,9 +302,8 @@ def test_all_exits_zero_when_everything_ran(tmp_path, monkeypatch):
         (tmp_path / f"{args.name}.json").write_text(json.dumps(results[args.name]))
         return 0
 
-    monkeypatch.setattr(cli, "_experiment", fake)
-    args = cli.build_parser().parse_args(["experiment", "all", "--out", str(tmp_path)])
-    assert cli._experiment_all(args) == 0
+    monkeypatch.setattr(run_one, "run", fake)
+    assert cli.main(["experiment", "all", "--out", str(tmp_path)]) == 0
     assert "**failed**" not in (tmp_path / "report.md").read_text()
 
 
@@ -342,14 +335,13 @@ def test_single_experiment_json_records_the_commit_it_started_with(tmp_path, mon
     commits = iter(["aaaa", "bbbb"])
     monkeypatch.setattr(report, "git_commit", lambda path=None: next(commits))
 
-    def fake_saccade(args):
+    def fake_saccade(opts):
         report.git_commit()  # the tree changes during the run: a later look sees "bbbb"
         (tmp_path / "saccade.json").write_text(json.dumps(_saccade()))
         return 0
 
-    monkeypatch.setattr(cli, "_experiment_saccade", fake_saccade)
-    args = cli.build_parser().parse_args(["experiment", "saccade", "--out", str(tmp_path)])
-    assert cli._experiment(args) == 0
+    monkeypatch.setattr(run_one, "run_saccade", fake_saccade)
+    assert run_one.run(Options("saccade", str(tmp_path))) == 0
     assert json.loads((tmp_path / "saccade.json").read_text())["git_commit"] == "aaaa"
 
 
@@ -379,14 +371,12 @@ def test_report_is_rebuilt_from_the_json_files_present(tmp_path, capsys):
 def test_a_failed_single_experiment_leaves_its_reason(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "git_commit", lambda path=None: "cccc")
 
-    def failing(args):
-        raise SystemExit("eye-orbit experiment saccade: residual is not finite (an element inverted?)")
+    def failing(opts):
+        raise ExperimentError("eye-orbit experiment saccade: residual is not finite (an element inverted?)")
 
-    monkeypatch.setattr(cli, "_experiment_saccade", failing)
-    args = cli.build_parser().parse_args(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed",
-                                          "--out", str(tmp_path)])
-    with pytest.raises(SystemExit, match="element inverted"):
-        cli._experiment(args)
+    monkeypatch.setattr(run_one, "run_saccade", failing)
+    with pytest.raises(SystemExit, match="element inverted"):  # the command's message, from the error
+        cli.main(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed", "--out", str(tmp_path)])
     data = json.loads((tmp_path / "saccade.json").read_text())
     assert "element inverted" in data["error"] and data["git_commit"] == "cccc" and data["model"] == "paper"
     assert cli.main(["experiment", "report", "--out", str(tmp_path)]) == 0
@@ -403,17 +393,17 @@ def test_profile_option_reads_a_saccade_json_exactly(tmp_path):
                              {"kind": "pulse_step", "search": {"trials": [[0.031, -0.19]]}})
     path = tmp_path / "saccade.json"
     path.write_text(json.dumps(dict(_saccade(), profile=prof.to_dict())))
-    args = cli.build_parser().parse_args(["experiment", "pretension-sweep", "--profile", str(path), "--out", "D"])
-    got = cli._load_profile(args)
+    opts = Options("pretension-sweep", "D", profile=str(path))
+    got = run_one.load_profile(opts)
     assert got.segments == prof.segments and got.info["source"] == str(path)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"profile": {"segments": {"MR": {"kind": "spline"}}}}))
-    args.profile = str(bad)
-    with pytest.raises(SystemExit, match="not an activation profile"):
-        cli._load_profile(args)
-    args.profile = str(tmp_path / "missing.json")
-    with pytest.raises(SystemExit, match="missing.json: not an activation profile"):
-        cli._load_profile(args)
+    opts.profile = str(bad)
+    with pytest.raises(ExperimentError, match="not an activation profile"):
+        run_one.load_profile(opts)
+    opts.profile = str(tmp_path / "missing.json")
+    with pytest.raises(ExperimentError, match="missing.json: not an activation profile"):
+        run_one.load_profile(opts)
 
 
 def test_a_run_that_stops_early_is_reported_as_such(tmp_path, monkeypatch, capsys):
@@ -428,21 +418,20 @@ def test_a_run_that_stops_early_is_reported_as_such(tmp_path, monkeypatch, capsy
     assert row["target"] == "the run reaches its planned end" and row["met"] is False
     assert "41.0 ms" in row["result"] and "element inverted" in row["result"]
     assert capsys.readouterr().out == ""
-    assert cli._stopped_early("saccade", res) == cli.STOPPED_EARLY
+    assert run_one.stopped_early("saccade", res) == run_one.STOPPED_EARLY
     assert "STOPPED EARLY at t = 41.0 ms" in capsys.readouterr().out
-    assert cli._stopped_early("saccade", dict(res, stopped=None)) == 0
+    assert run_one.stopped_early("saccade", dict(res, stopped=None)) == 0
 
     # the dispatcher stamps the partial JSON instead of replacing it with a failure record
     monkeypatch.setattr(report, "git_commit", lambda path=None: "dddd")
 
-    def partial(args):
+    def partial(opts):
         (tmp_path / "saccade.json").write_text(json.dumps(res))
-        return cli._stopped_early("saccade", res)
+        return run_one.stopped_early("saccade", res)
 
-    monkeypatch.setattr(cli, "_experiment_saccade", partial)
-    args = cli.build_parser().parse_args(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed",
-                                          "--out", str(tmp_path)])
-    assert cli._experiment(args) == cli.STOPPED_EARLY
+    monkeypatch.setattr(run_one, "run_saccade", partial)
+    assert cli.main(["experiment", "saccade", "--model", "paper", "--parameter-set", "seed",
+                     "--out", str(tmp_path)]) == run_one.STOPPED_EARLY
     data = json.loads((tmp_path / "saccade.json").read_text())
     assert data["complete"] is False and data["git_commit"] == "dddd" and "error" not in data
 
@@ -461,7 +450,7 @@ def test_a_sweep_compares_its_cases_where_all_of_them_ran(monkeypatch):
 
     calls = []
 
-    def fake_run(sim, amplitude, direction, profile=None, until=None):
+    def fake_run(sim, amplitude, direction, profile=None, until=None, progress=None):
         calls.append(until)
         n = 41 if sim.tension < 0.09 else 61  # the first case stops at 40 ms
         n = n if until is None else min(n, int(round(until * 1e3)) + 1)

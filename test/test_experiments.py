@@ -36,7 +36,7 @@ def test_a_plan_is_made_once_per_model_and_request(monkeypatch):
     calls = []
 
     class CountingPlanner:
-        def __init__(self, sim):
+        def __init__(self, sim, progress=None):
             self.sim = sim
 
         def plan(self, amplitude_deg, direction, t0=0.0):

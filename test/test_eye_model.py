@@ -66,6 +66,37 @@ def test_rest_reaches_pretension_at_primary_gaze(rest_result):
     assert all(0.0 < a < 0.5 for a in r["rest_activations"].values())
 
 
+def test_a_failed_rest_solve_leaves_the_model_as_it_was(coarse, monkeypatch):
+    """The rest's targets are an argument and each static solve's activations a schedule given to
+    that solve: a solve that fails mid-way (inside the schedule) leaves the model's held
+    activations, its parameter set and the activations its FE problem sees as they were."""
+    import copy
+    from eye_orbit_core import equilibrium
+    from eye_orbit_core.integrators import ConvergenceError, StaticSolver
+    model = EyeModel(coarse, "calibrated")
+    model.set_activations({"LR": 0.05, "MR": 0.06, "SR": 0.07, "IR": 0.08})
+    held, cfg = dict(model.activation), copy.deepcopy(model.cfg)
+    seen_inside = []
+    solve = StaticSolver.solve
+
+    def failing(self, state, t_end=None, steps=1):
+        if len(seen_inside) == 1:
+            seen_inside.append(model.problem.activation_at(0.5).copy())  # the ramp is in force here
+            raise ConvergenceError("Newton did not converge (forced)")
+        seen_inside.append(None)
+        return solve(self, state, t_end, steps)
+
+    monkeypatch.setattr(StaticSolver, "solve", failing)
+    with pytest.raises(ConvergenceError, match="forced"):
+        equilibrium.solve(model, pretension={"LR": 0.09, "MR": 0.09, "SR": 0.1, "IR": 0.1})
+    held_wa = model.problem.activation_at(0.5)
+    assert model.activation == held and model.cfg == cfg
+    assert not np.array_equal(seen_inside[1], held_wa)   # inside the solve the schedule drove the problem
+    assert model.w_a("MR", 0.5) == activation_to_wa(0.06, cfg["muscle"])  # and after it no longer does
+    with pytest.raises(ValueError, match="pretension targets are given for"):
+        equilibrium.solve(model, pretension={"LR": 0.08})
+
+
 def test_forced_duction_within_collins_1981(coarse):
     model = EyeModel(coarse, "calibrated")
     k = {}

@@ -31,12 +31,13 @@ def horizontal_command(t):
     return inc
 
 
-def test_recovers_known_vertical_pretension(tmp_path):
+def test_recovers_known_vertical_pretension(tmp_path, monkeypatch, capsys):
     t0 = time.perf_counter()
     # one snapshot of the calibrated set for the data and the fit: the set may be edited meanwhile
     snapshot = tmp_path / "calibrated.yaml"
     shutil.copy(config.CONFIG_DIR / "calibrated.yaml", snapshot)
     fw = ident.PretensionModel("coarse", str(snapshot))
+    _a_failed_rest_changes_nothing(fw, monkeypatch)
     t = np.arange(STEPS + 1) * fw.sim.dt
     rec = fw.simulate({"SR": TRUE_MN * 1e-3, "IR": TRUE_MN * 1e-3}, t, horizontal_command(t), record=True)
     assert rec["clipped"] == 0
@@ -59,6 +60,38 @@ def test_recovers_known_vertical_pretension(tmp_path):
     assert res["residual_rms_deg"] < 0.01 * res["initial_residual_rms_deg"]
     assert res["simulations"] <= 10  # 1 + 2 (Jacobian) + steps + 2 (Jacobian confirmed at the estimate)
     assert np.isfinite(res["jacobian_condition"]) and res["jacobian_condition"] >= 1.0
+    # the candidates' rests did not touch the parameter set the forward model was built with
+    assert fw.model.cfg["muscle"]["pretension"] == fw.nominal == config.load(str(snapshot))["muscle"]["pretension"]
+    # progress off a terminal: plain lines (no bar redrawn with carriage returns), one per
+    # simulation at least every few seconds, fractional within a simulation
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if x.startswith("identification: simulations: ")]
+    assert lines and "\r" not in err, err
+    assert all(x.split(": ")[2].endswith(" s") for x in lines)
+
+
+def _a_failed_rest_changes_nothing(fw, monkeypatch):
+    """A candidate's rest solve that fails mid-way leaves the model, its parameter set and the
+    simulation's rest as they were, and is not kept."""
+    import copy
+    from eye_orbit_core.integrators import ConvergenceError
+    model = fw.model
+    before = (dict(model.activation), copy.deepcopy(model.cfg), dict(fw.sim.rest_activations), set(fw._rests))
+    equilibrium = ident.RestSolver.equilibrium
+    calls = []
+
+    def failing(self, activations):
+        calls.append(1)
+        if len(calls) == 3:
+            raise ConvergenceError("Newton did not converge (forced)")
+        return equilibrium(self, activations)
+
+    with monkeypatch.context() as mp:
+        mp.setattr(ident.RestSolver, "equilibrium", failing)
+        with pytest.raises(ConvergenceError, match="forced"):
+            fw.rest({"SR": 0.095, "IR": 0.095})
+    assert len(calls) == 3
+    assert (dict(model.activation), model.cfg, dict(fw.sim.rest_activations), set(fw._rests)) == before
 
 
 # ------------------------------------------------------------------------- bad input (cheap)

@@ -32,16 +32,22 @@ def test_assess_judges_each_target_at_the_measured_amplitude():
 
 
 def test_run_reports_every_case_as_it_goes_and_keeps_out_of_range_ones(monkeypatch):
-    def fake_run(sim, A, d, planner=None):
+    def fake_run(sim, A, d, planner=None, progress=None):
+        if progress:
+            planner.progress(7)     # the planner's open-ended count: work goes on, no fraction
         if A > 20:
             raise OutOfRange(f"the recti cannot turn the eye further {d}")
+        if progress:
+            progress(30, 120)       # a quarter of the saccade's steps
         return _result(A, main_sequence_duration(A) * 1e3, 400.0), {"t": []}
 
     monkeypatch.setattr(main_sequence.saccade_exp, "run", fake_run)
-    monkeypatch.setattr(main_sequence, "SaccadePlanner", lambda sim: None)
-    seen = []
+    monkeypatch.setattr(main_sequence, "SaccadePlanner", lambda sim: SimpleNamespace(progress=None))
+    seen, reported = [], []
     summary, series = main_sequence.run(SimpleNamespace(), amplitudes=(10.0, 30.0), directions=("right", "up"),
-                                        on_case=lambda s: seen.append(s))
+                                        on_case=lambda s: seen.append(s), progress=lambda x, n: reported.append((x, n)))
+    # cases done, fractional within a case (its planning, then its steps)
+    assert reported == [(0, 4), (0.25, 4), (1, 4), (1, 4), (2, 4), (2, 4), (2.25, 4), (3, 4), (3, 4), (4, 4)]
     assert [len(s["cases"]) for s in seen] == [1, 2, 3, 4]
     assert [s["complete"] for s in seen] == [False, False, False, True] and summary["complete"]
     assert "cannot turn" in summary["cases"][1]["error"] and set(series) == {("right", 10.0), ("up", 10.0)}

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from ..saccade import SaccadePlanner
+from . import case_progress
 
 BANDS_MM = {"1-5": (1.0, 5.0), "15-22": (15.0, 22.0)}
 TARGETS = {"1-5": (0.37, 0.53), "15-22": (0.07, 0.18)}
@@ -52,13 +53,15 @@ def rotation_angles(sim, state, nodes):
 
 
 def run(sim, targets_deg=(-10.0, -5.0, 5.0, 10.0), progress=None, planner=None):
-    """Static gaze positions (deg yaw, +left) -> fractions per band and point."""
+    """Static gaze positions (deg yaw, +left) -> fractions per band and point; progress(x, n):
+    x of the n positions done, fractional within a position (its static solves)."""
     t0 = time.perf_counter()
     planner = planner or SaccadePlanner(sim)
     pts = fat_points(sim)
     rows, per_target = [], []
     for i, target in enumerate(targets_deg):
         direction = "left" if target > 0 else "right"
+        planner.progress = case_progress(progress, i, len(targets_deg))
         acts = planner.step_activations(target, direction)
         state = planner.static_state(acts)
         eye = float(sim.model.gaze(state)["fick_rad"][0])

@@ -15,7 +15,7 @@ import numpy as np
 from .. import movements
 from ..simulation import Simulation
 from . import fat_deformation
-from . import MAX_CUTS
+from . import MAX_CUTS, case_progress
 from . import saccade as saccade_exp
 
 MODULI_PA = (200.0, 300.0, 400.0)
@@ -23,7 +23,8 @@ MODULI_PA = (200.0, 300.0, 400.0)
 
 def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, direction=None, progress=None,
         moduli=MODULI_PA, baseline=300.0, profile=None):
-    """profile: the activation profile every case runs (default: the baseline case's own)."""
+    """profile: the activation profile every case runs (default: the baseline case's own);
+    progress(x, cases): x cases done, fractional within a case (its rest, planning and steps)."""
     from .. import config as config_mod
     t0 = time.perf_counter()
     base_cfg = config_mod.load(parameter_set)
@@ -32,11 +33,12 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
     for i, E in enumerate(order):
         cfg = copy.deepcopy(base_cfg)
         cfg["fat"]["intraconal"]["E"] = float(E)
-        sim = Simulation(model, cfg, max_cuts=MAX_CUTS)
+        sub = case_progress(progress, i, len(order))
+        sim = Simulation(model, cfg, max_cuts=MAX_CUTS, progress=sub)
         if profile is None:
-            profile = saccade_exp.profile_for(sim, amplitude_deg, direction)
+            profile = saccade_exp.profile_for(sim, amplitude_deg, direction, progress=sub)
         # a case that stopped early (saccade.run) sets how far the later ones need to run
-        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=profile, until=until)
+        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=profile, until=until, progress=sub)
         if res["stopped"]:
             until = res["t_end_s"] if until is None else min(until, res["t_end_s"])
         pts = fat_deformation.fat_points(sim)

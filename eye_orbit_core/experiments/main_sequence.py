@@ -9,6 +9,7 @@ oculomotor literature measures them and compared with human data (docs/validatio
 import time
 
 from ..saccade import OutOfRange, SaccadePlanner, main_sequence_duration
+from . import case_progress
 from . import saccade as saccade_exp
 from .report import DURATION_TOLERANCE, peak_velocity_band
 
@@ -37,7 +38,8 @@ def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down
         on_case=None):
     """One saccade from rest per (direction, amplitude); returns (summary, series by case).
     on_case(summary so far) is called after each case, so a long run that is stopped keeps
-    the cases it finished."""
+    the cases it finished; progress(x, cases): x cases done, fractional within a case (its
+    planning and steps)."""
     t0 = time.perf_counter()
     planner = SaccadePlanner(sim)
     cases, series_by_case = [], {}
@@ -45,8 +47,10 @@ def run(sim, amplitudes=AMPLITUDES_DEG, directions=("right", "left", "up", "down
     for d in directions:
         for A in amplitudes:
             entry = {"direction": d, "requested_amplitude_deg": float(A)}
+            sub = case_progress(progress, len(cases), n)
+            planner.progress = sub
             try:
-                res, series = saccade_exp.run(sim, A, d, planner=planner)
+                res, series = saccade_exp.run(sim, A, d, planner=planner, progress=sub)
             except OutOfRange as e:
                 entry["error"] = str(e)
             else:

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..saccade import ActivationProfile, PulseStep
 from ..simulation import Simulation
-from . import MAX_CUTS
+from . import MAX_CUTS, case_progress
 from . import saccade as saccade_exp
 
 CASES_N = (0.080, 0.100)
@@ -22,7 +22,8 @@ VERTICAL = ("SR", "IR")
 
 def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, direction=None, progress=None,
         cases=CASES_N, profile=None):
-    """profile: the horizontal muscles' activation profile (default: the first case's own)."""
+    """profile: the horizontal muscles' activation profile (default: the first case's own);
+    progress(x, cases): x cases done, fractional within a case (its rest, planning and steps)."""
     from .. import config as config_mod
     t0 = time.perf_counter()
     base_cfg = config_mod.load(parameter_set)
@@ -31,16 +32,17 @@ def run(model="coarse", parameter_set="calibrated", amplitude_deg=14.0, directio
         cfg = copy.deepcopy(base_cfg)
         for m in VERTICAL:
             cfg["muscle"]["pretension"][m] = tension
-        sim = Simulation(model, cfg, max_cuts=MAX_CUTS)
+        sub = case_progress(progress, i, len(cases))
+        sim = Simulation(model, cfg, max_cuts=MAX_CUTS, progress=sub)
         if profile is None:
-            profile = saccade_exp.profile_for(sim, amplitude_deg, direction)
+            profile = saccade_exp.profile_for(sim, amplitude_deg, direction, progress=sub)
         # the horizontal muscles' profile, this case's own resting vertical activations
         segs = dict(profile.segments)
         for m in VERTICAL:
             segs[m] = PulseStep(sim.rest_activations[m])
         prof = ActivationProfile(segs, dict(profile.info, vertical_pretension_N=tension))
         # a case that stopped early (saccade.run) sets how far the later ones need to run
-        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=prof, until=until)
+        res, series = saccade_exp.run(sim, amplitude_deg, direction, profile=prof, until=until, progress=sub)
         if res["stopped"]:
             until = res["t_end_s"] if until is None else min(until, res["t_end_s"])
         entry = {"vertical_pretension_N": tension, "rest_activations": sim.rest_activations,

@@ -69,8 +69,9 @@ def simulate(sim, profile, t_end, progress=None):
 _PLANS = {}
 
 
-def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=False):
-    """The experiment's activation profile for the simulation's parameter set."""
+def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=False, progress=None):
+    """The experiment's activation profile for the simulation's parameter set; progress: the
+    default planner's (SaccadePlanner), when it plans."""
     if sim.cfg["parameter_set"] == "seed":
         if literal:
             return paper_ramp(sim.rest_activations, t0=LEAD)
@@ -81,7 +82,7 @@ def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=F
         return planner.plan(amplitude_deg, direction, t0=LEAD)
     key = (sim.model_hash, sim.dt, sim.rho_inf, float(amplitude_deg), direction)
     if key not in _PLANS:
-        _PLANS[key] = SaccadePlanner(sim).plan(amplitude_deg, direction, t0=LEAD).to_dict()
+        _PLANS[key] = SaccadePlanner(sim, progress=progress).plan(amplitude_deg, direction, t0=LEAD).to_dict()
     return ActivationProfile.from_dict(copy.deepcopy(_PLANS[key]))
 
 
@@ -90,14 +91,16 @@ def default_direction(eye):
     return "right" if eye == "left" else "left"
 
 
-def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, profile=None, until=None):
+def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, profile=None, until=None,
+        plan_progress=None):
     """Run one saccade from rest (with `profile`, or the one profile_for makes) to `until` (s;
     default: SETTLE after the profile ends); returns (result dict, time series). A run whose
     step could not be solved is measured over the part that ran: "complete" is then false and
-    "stopped" says when and why."""
+    "stopped" says when and why. progress(k, n): after each of the n time steps;
+    plan_progress(k): the default planner's, when it plans."""
     direction = direction or default_direction(sim.eye)
     t_plan = time.perf_counter()
-    prof = profile or profile_for(sim, amplitude_deg, direction, planner)
+    prof = profile or profile_for(sim, amplitude_deg, direction, planner, progress=plan_progress)
     t_plan = time.perf_counter() - t_plan
     sim.reset()
     t_end = prof.end + SETTLE if until is None else min(prof.end + SETTLE, float(until))
