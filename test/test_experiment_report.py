@@ -481,3 +481,21 @@ def test_report_regenerates_with_the_model_and_set_the_results_were_made_with(tm
     assert "model: `paper`" in text and "parameter set: `seed`" in text
     assert "experiment rest --model paper --parameter-set seed --out" in text
     assert "--model coarse" not in text
+
+
+def test_progress_off_a_terminal_is_plain_lines_and_a_phase_that_never_reports_prints_nothing(capsys):
+    """The commands' progress (run_one.progress_bar): under pytest stderr is not a terminal, so
+    plain lines with the count and ETA, the first at once, then at most every 2 s, and the last
+    when the work is done; a phase with nothing to do (a cached rest) shows nothing at all."""
+    with run_one.progress_bar("rest: static solves") as p:
+        pass
+    assert capsys.readouterr().err == ""
+    with run_one.progress_bar("saccade: time steps") as p:
+        for k in range(1, 101):
+            p(k, 100)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("saccade: time steps: 1/100 (1 %), ETA ")
+    assert lines[-1].startswith("saccade: time steps: 100/100 (100 %)") and len(lines) == 2
+    with run_one.progress_bar("rest: static solves") as p:
+        p(1)
+    assert capsys.readouterr().err.startswith("rest: static solves: 1 done, ")
