@@ -338,76 +338,78 @@ class SaccadePlanner:
         t_max = 2.5 * guess
         probe = make(10.0)  # a pulse that does not end
         sim.reset()
-        snaps = {}
-        n_max = int(np.ceil((t0 + t_max) / dt))
-        peak_speed, g_prev = 0.0, sim.model.gaze(sim.state)["fick_rad"][axis]
-        for k in range(n_max):
-            snaps[k] = sim.snapshot()
-            sim.set_activations(probe(sim.t))
-            sim.step()
-            self._solved()
-            g = sim.model.gaze(sim.state)["fick_rad"][axis]
-            peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
-            g_prev = g
-            if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
-                n_max = k + 1
-                break
-        snaps[n_max] = sim.snapshot()
-        steps_used = n_max
-
-        def landing(n):
-            """Gaze error (rad, along the direction) where the eye stops after a pulse ending at
-            step n: where its speed falls below STOP_FRACTION of the pulse's peak speed (the
-            saccade's offset, as movements.py measures it), at most `settle` s after the pulse."""
-            nonlocal steps_used
-            prof = make(n * dt - t0)
-            sim.restore(snaps[n])
-            g_prev = sim.model.gaze(sim.state)["fick_rad"][axis]
-            for _ in range(int(round(self.settle / dt))):
-                sim.set_activations(prof(sim.t))
+        try:
+            snaps = {}
+            n_max = int(np.ceil((t0 + t_max) / dt))
+            peak_speed, g_prev = 0.0, sim.model.gaze(sim.state)["fick_rad"][axis]
+            for k in range(n_max):
+                snaps[k] = sim.snapshot()
+                sim.set_activations(probe(sim.t))
                 sim.step()
                 self._solved()
-                steps_used += 1
                 g = sim.model.gaze(sim.state)["fick_rad"][axis]
-                if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
-                    break
+                peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
                 g_prev = g
-            return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
-
-        n0 = int(np.ceil(t0 / dt)) + 1
-        tol = np.radians(self.landing_tolerance_deg)
-        trials = {}
-
-        def trial(n):
-            if n not in trials:
-                trials[n] = landing(n)
-            return trials[n]
-
-        hi = n_max
-        if trial(hi) < 0:
-            best = hi  # even the longest pulse falls short: say so, use it
-        else:
-            # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
-            # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
-            lo, e_lo = n0, -np.radians(amplitude_deg)
-            n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
-            while hi - lo > 1 and len(trials) < self.max_trials:
-                e = trial(n)
-                if abs(e) <= tol:
+                if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
+                    n_max = k + 1
                     break
-                if e < 0:
-                    lo, e_lo = n, e
-                else:
-                    hi = n
-                e_hi = trials[hi]
-                n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
-                n = min(max(n, lo + 1), hi - 1)
-                if n in trials:  # the interpolation repeats itself: halve instead
-                    n = (lo + hi) // 2
-                    if n in trials:
+            snaps[n_max] = sim.snapshot()
+            steps_used = n_max
+
+            def landing(n):
+                """Gaze error (rad, along the direction) where the eye stops after a pulse ending at
+                step n: where its speed falls below STOP_FRACTION of the pulse's peak speed (the
+                saccade's offset, as movements.py measures it), at most `settle` s after the pulse."""
+                nonlocal steps_used
+                prof = make(n * dt - t0)
+                sim.restore(snaps[n])
+                g_prev = sim.model.gaze(sim.state)["fick_rad"][axis]
+                for _ in range(int(round(self.settle / dt))):
+                    sim.set_activations(prof(sim.t))
+                    sim.step()
+                    self._solved()
+                    steps_used += 1
+                    g = sim.model.gaze(sim.state)["fick_rad"][axis]
+                    if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
                         break
-            best = min(trials, key=lambda k: abs(trials[k]))
-        sim.reset()
+                    g_prev = g
+                return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
+
+            n0 = int(np.ceil(t0 / dt)) + 1
+            tol = np.radians(self.landing_tolerance_deg)
+            trials = {}
+
+            def trial(n):
+                if n not in trials:
+                    trials[n] = landing(n)
+                return trials[n]
+
+            hi = n_max
+            if trial(hi) < 0:
+                best = hi  # even the longest pulse falls short: say so, use it
+            else:
+                # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
+                # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
+                lo, e_lo = n0, -np.radians(amplitude_deg)
+                n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
+                while hi - lo > 1 and len(trials) < self.max_trials:
+                    e = trial(n)
+                    if abs(e) <= tol:
+                        break
+                    if e < 0:
+                        lo, e_lo = n, e
+                    else:
+                        hi = n
+                    e_hi = trials[hi]
+                    n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
+                    n = min(max(n, lo + 1), hi - 1)
+                    if n in trials:  # the interpolation repeats itself: halve instead
+                        n = (lo + hi) // 2
+                        if n in trials:
+                            break
+                best = min(trials, key=lambda k: abs(trials[k]))
+        finally:  # also when a trial fails: the simulation is back at rest, holding its activations
+            sim.reset()
         return best * dt - t0, {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
                                 "converged": bool(abs(trials[best]) <= tol),
                                 "landing_error_deg": float(np.degrees(trials[best])),

@@ -12,8 +12,6 @@ import json
 import os
 from dataclasses import dataclass
 
-import numpy as np
-
 from .. import progress as progress_mod
 from . import plots, report
 
