@@ -176,8 +176,8 @@ def _identify_pretension(args):
           f"{traj.t[0] * 1e3:g}-{traj.t[-1] * 1e3:g} ms), model {args.model}, parameter set {args.parameter_set}",
           flush=True)
     try:
-        with progress_bar("resting equilibrium of the parameter set: static solves") as rest_progress, \
-                progress_bar("identification: simulations") as progress:
+        with progress_bar("resting equilibrium of the parameter set: static solves", lazy=True) as rest_progress, \
+                progress_bar("identification: simulations", lazy=True) as progress:
             res = ident.identify(traj, muscles, args.model, args.parameter_set, eye=args.eye, initial=initial,
                                  relative=args.relative, progress=progress, rest_progress=rest_progress)
     except (ConfigError, ValueError, FileNotFoundError, ConvergenceError) as e:

@@ -486,8 +486,8 @@ def test_report_regenerates_with_the_model_and_set_the_results_were_made_with(tm
 def test_progress_off_a_terminal_is_plain_lines_and_a_phase_that_never_reports_prints_nothing(capsys):
     """The commands' progress (run_one.progress_bar): under pytest stderr is not a terminal, so
     plain lines with the count and ETA, the first at once, then at most every 2 s, and the last
-    when the work is done; a phase with nothing to do (a cached rest) shows nothing at all."""
-    with run_one.progress_bar("rest: static solves") as p:
+    when the work is done; a phase that may have nothing to do (a cached rest) shows nothing then."""
+    with run_one.progress_bar("rest: static solves", lazy=True) as p:
         pass
     assert capsys.readouterr().err == ""
     with run_one.progress_bar("saccade: time steps") as p:

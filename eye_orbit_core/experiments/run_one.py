@@ -38,10 +38,11 @@ class Options:
 
 
 @contextlib.contextmanager
-def progress_bar(what, total=None):
-    """A progress(k, n=None) for a phase of work, drawn only once the work reports (a cached
-    rest never shows an empty bar) and closed when the phase ends."""
-    bar = None
+def progress_bar(what, total=None, lazy=False):
+    """A progress(k, n=None) for a phase of work, closed when the phase ends. Its clock (the
+    ETA) starts with the phase; lazy: for work that may not happen (a rest found in the cache,
+    planning when a profile is given), drawn only once the work reports, timed from then."""
+    bar = None if lazy else progress_mod.bar(what, total)
 
     def report_progress(k, n=None):
         nonlocal bar
@@ -108,7 +109,7 @@ def _simulation(opts, **kw):
     from ..config import ConfigError
     from ..simulation import Simulation
     try:
-        with progress_bar("resting equilibrium: static solves") as p:
+        with progress_bar("resting equilibrium: static solves", lazy=True) as p:
             return Simulation(opts.model, opts.parameter_set, progress=p, **kw)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise ExperimentError(f"eye-orbit experiment {opts.name}: {e}")
@@ -181,7 +182,9 @@ def run_saccade(opts):
     print(f"eye-orbit experiment saccade: model {opts.model}, parameter set {opts.parameter_set}, "
           f"dt {sim.dt * 1e3:g} ms", flush=True)
     try:
-        with progress_bar("planning: FE solves") as plan, progress_bar("saccade: time steps") as steps:
+        # lazy: the steps' clock starts after the planning, which a given profile skips
+        with progress_bar("planning: FE solves", lazy=True) as plan, \
+                progress_bar("saccade: time steps", lazy=True) as steps:
             result, series = saccade.run(sim, opts.amplitude, opts.direction, progress=steps, profile=profile,
                                          plan_progress=plan)
     except (OutOfRange, ConvergenceError) as e:
