@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .equilibrium import ramp
+from .integrators import NewtonSettings, StaticSolver
 from .movements import THRESHOLD
 
 EDGE = 2e-3  # s, rise/fall time of every activation change
@@ -181,6 +183,8 @@ class SaccadePlanner:
       main-sequence duration); then both muscles slide to the step with time constant `slide_tau`.
     Nothing is tuned per amplitude: the burst law, slide_tau and the search rule are the same
     for all (burst_gain and slide_tau were set once, on the 14 deg saccade, docs/validation.md).
+    progress(k) is called after each FE solve of the planning (static solve or time step; k
+    counts them; how many there will be is not known).
     """
 
     def __init__(self, sim, burst_gain=None, burst_scale_deg=BURST_SCALE_DEG, pulse_fraction=0.6,
@@ -202,6 +206,12 @@ class SaccadePlanner:
         self._steps = {}
         self._last_static = None  # (activations, state) of the last static solve
         self.static_solves = 0
+        self.solves = 0  # static solves and time steps: what progress(k) counts
+
+    def _solved(self):
+        self.solves += 1
+        if self.progress:
+            self.progress(self.solves)
 
     # ------------------------------------------------------------------ statics
     def _static_gaze(self, activations):
@@ -211,26 +221,16 @@ class SaccadePlanner:
     def static_state(self, activations):
         """The static equilibrium with `activations`, walked from the last one found (the
         secant's candidates are close to each other) or from rest."""
-        from .integrators import NewtonSettings, StaticSolver
         sim = self.sim
         m = sim.model
         start, s = self._last_static or (sim.rest_activations, sim.rest_state)
         s = s.copy()
         s.t = 0.0
-
-        def ramp(t):
-            x = min(max(t, 0.0), 1.0)
-            return {k: start[k] + (activations[k] - start[k]) * x for k in start}
-
-        saved = (m.activation_path, dict(m.activation))
-        m.activation_path = ramp
-        try:
-            solver = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True))
+        solver = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True))
+        with m.driven_by(ramp(start, activations)):
             s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)
-        finally:
-            m.activation_path = saved[0]
-            m.set_activations(saved[1])
         self.static_solves += 1
+        self._solved()
         self._last_static = (dict(activations), s)
         return s
 
@@ -338,76 +338,78 @@ class SaccadePlanner:
         t_max = 2.5 * guess
         probe = make(10.0)  # a pulse that does not end
         sim.reset()
-        snaps = {}
-        n_max = int(np.ceil((t0 + t_max) / dt))
-        peak_speed, g_prev = 0.0, sim.model.gaze(sim.state)["fick_rad"][axis]
-        for k in range(n_max):
-            snaps[k] = sim.snapshot()
-            sim.set_activations(probe(sim.t))
-            sim.step()
-            g = sim.model.gaze(sim.state)["fick_rad"][axis]
-            peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
-            g_prev = g
-            if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
-                n_max = k + 1
-                break
-        snaps[n_max] = sim.snapshot()
-        steps_used = n_max
-
-        def landing(n):
-            """Gaze error (rad, along the direction) where the eye stops after a pulse ending at
-            step n: where its speed falls below STOP_FRACTION of the pulse's peak speed (the
-            saccade's offset, as movements.py measures it), at most `settle` s after the pulse."""
-            nonlocal steps_used
-            prof = make(n * dt - t0)
-            sim.restore(snaps[n])
-            g_prev = sim.model.gaze(sim.state)["fick_rad"][axis]
-            for _ in range(int(round(self.settle / dt))):
-                sim.set_activations(prof(sim.t))
+        try:
+            snaps = {}
+            n_max = int(np.ceil((t0 + t_max) / dt))
+            peak_speed, g_prev = 0.0, sim.model.gaze(sim.state)["fick_rad"][axis]
+            for k in range(n_max):
+                snaps[k] = sim.snapshot()
+                sim.set_activations(probe(sim.t))
                 sim.step()
-                steps_used += 1
+                self._solved()
                 g = sim.model.gaze(sim.state)["fick_rad"][axis]
-                if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
-                    break
+                peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
                 g_prev = g
-            return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
-
-        n0 = int(np.ceil(t0 / dt)) + 1
-        tol = np.radians(self.landing_tolerance_deg)
-        trials = {}
-
-        def trial(n):
-            if n not in trials:
-                trials[n] = landing(n)
-                if self.progress:
-                    self.progress(len(trials))
-            return trials[n]
-
-        hi = n_max
-        if trial(hi) < 0:
-            best = hi  # even the longest pulse falls short: say so, use it
-        else:
-            # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
-            # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
-            lo, e_lo = n0, -np.radians(amplitude_deg)
-            n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
-            while hi - lo > 1 and len(trials) < self.max_trials:
-                e = trial(n)
-                if abs(e) <= tol:
+                if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
+                    n_max = k + 1
                     break
-                if e < 0:
-                    lo, e_lo = n, e
-                else:
-                    hi = n
-                e_hi = trials[hi]
-                n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
-                n = min(max(n, lo + 1), hi - 1)
-                if n in trials:  # the interpolation repeats itself: halve instead
-                    n = (lo + hi) // 2
-                    if n in trials:
+            snaps[n_max] = sim.snapshot()
+            steps_used = n_max
+
+            def landing(n):
+                """Gaze error (rad, along the direction) where the eye stops after a pulse ending at
+                step n: where its speed falls below STOP_FRACTION of the pulse's peak speed (the
+                saccade's offset, as movements.py measures it), at most `settle` s after the pulse."""
+                nonlocal steps_used
+                prof = make(n * dt - t0)
+                sim.restore(snaps[n])
+                g_prev = sim.model.gaze(sim.state)["fick_rad"][axis]
+                for _ in range(int(round(self.settle / dt))):
+                    sim.set_activations(prof(sim.t))
+                    sim.step()
+                    self._solved()
+                    steps_used += 1
+                    g = sim.model.gaze(sim.state)["fick_rad"][axis]
+                    if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
                         break
-            best = min(trials, key=lambda k: abs(trials[k]))
-        sim.reset()
+                    g_prev = g
+                return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
+
+            n0 = int(np.ceil(t0 / dt)) + 1
+            tol = np.radians(self.landing_tolerance_deg)
+            trials = {}
+
+            def trial(n):
+                if n not in trials:
+                    trials[n] = landing(n)
+                return trials[n]
+
+            hi = n_max
+            if trial(hi) < 0:
+                best = hi  # even the longest pulse falls short: say so, use it
+            else:
+                # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
+                # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
+                lo, e_lo = n0, -np.radians(amplitude_deg)
+                n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
+                while hi - lo > 1 and len(trials) < self.max_trials:
+                    e = trial(n)
+                    if abs(e) <= tol:
+                        break
+                    if e < 0:
+                        lo, e_lo = n, e
+                    else:
+                        hi = n
+                    e_hi = trials[hi]
+                    n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
+                    n = min(max(n, lo + 1), hi - 1)
+                    if n in trials:  # the interpolation repeats itself: halve instead
+                        n = (lo + hi) // 2
+                        if n in trials:
+                            break
+                best = min(trials, key=lambda k: abs(trials[k]))
+        finally:  # also when a trial fails: the simulation is back at rest, holding its activations
+            sim.reset()
         return best * dt - t0, {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
                                 "converged": bool(abs(trials[best]) <= tol),
                                 "landing_error_deg": float(np.degrees(trials[best])),
