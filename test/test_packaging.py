@@ -56,15 +56,18 @@ def package_xml():
     return ET.parse(ROOT / 'package.xml').getroot()
 
 
-def test_package_xml_identity(package_xml):
-    assert package_xml.tag == 'package'
-    assert package_xml.get('format') == '3'
-    assert package_xml.findtext('name') == PKG
-    assert package_xml.findtext('version') == '0.1.0'
-    assert package_xml.findtext('license') == 'MIT'
+def test_package_xml_agrees_with_setup_py(package_xml):
+    """colcon reads package.xml, setuptools setup.py: the two must describe the same package."""
+    r = run([sys.executable, 'setup.py', '--name', '--version', '--license', '--maintainer',
+             '--maintainer-email'], cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    name, version, license_, maintainer, email = r.stdout.split('\n')[:5]
+    assert package_xml.tag == 'package' and package_xml.get('format') == '3'
+    assert package_xml.findtext('name') == name == PKG
+    assert package_xml.findtext('version') == version
+    assert package_xml.findtext('license') == license_
     maint = package_xml.find('maintainer')
-    assert maint is not None and maint.text.strip() == 'eye-orbit team'
-    assert maint.get('email') == 'eye-orbit@example.org'
+    assert maint is not None and maint.text.strip() == maintainer and maint.get('email') == email
     assert package_xml.findtext('export/build_type') == 'ament_python'
 
 

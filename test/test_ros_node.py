@@ -322,8 +322,11 @@ def test_gaze_follows_activation(node, probe):
     """MR up, LR down: the left eye adducts, towards the nose = the subject's right = negative yaw."""
     rest = node.state["rest"]
     cmd = [rest[0] - 0.05, rest[1] + 0.1, rest[2], rest[3]]
+    before = int(probe.wait_for(lambda: probe.diagnostics(), 10, "diagnostics")[2]["messages_received"])
     probe.pub_all.publish(Float64MultiArray(data=cmd))
-    time.sleep(0.5)  # delivery; the node applies it at the next step
+    # delivered when the node has counted it; it applies it at the next step
+    probe.wait_for(lambda: (d := probe.diagnostics()) and int(d[2]["messages_received"]) > before, 15,
+                   "the command counted in /diagnostics")
     t0 = node.state["t_before_gaze"]
     yaws = []
     for _ in range(3):
@@ -445,8 +448,8 @@ def test_flood_does_not_block_or_grow(node, probe):
         th.join()
     rate = sent[0] / (time.monotonic() - t0)
     assert r.success and latency < 2.0, latency
-    time.sleep(1.5)
-    d = probe.diagnostics(time.monotonic() - 1.2) or probe.diagnostics()
+    after = time.monotonic()
+    d = probe.wait_for(lambda: probe.diagnostics(after), 10, "diagnostics after the flood")
     kv = d[2]
     assert int(kv["superseded_messages"]) > 0, kv
     assert kv["state"] == "running" and node.poll() is None
@@ -535,7 +538,11 @@ def test_sigterm_leaves_complete_bag(tmp_path):
     end = time.monotonic() + 240
     while "ready:" not in node_output(proc) and proc.poll() is None and time.monotonic() < end:
         time.sleep(0.2)  # start-up: seconds, more on a loaded machine
-    time.sleep(6.0)
+    p = Probe(domain=DOMAIN + 101)
+    try:
+        p.wait_for(lambda: len(p.messages(f"{NS}/joint_states")) >= 5, 60, "running node")
+    finally:
+        p.close()
     assert proc.poll() is None, node_output(proc)
     rc, out = stop_node(proc, signal.SIGTERM)
     assert rc == 0 and "Traceback" not in out, out
