@@ -147,8 +147,9 @@ class SaccadeGenerator(Node):
             what = f"planning {abs(shift):.1f} deg {direction} from {pos:+.1f} deg"
             log.info(what + (f" (a search of at most {planner.max_trials} trial simulations of the saccade)"
                              if p["search"] else ""))
-            planner.progress = log_reporter(log.info, f"{what}: trial simulations", planner.max_trials,
-                                            every_s=PROGRESS_EVERY_S)
+            # the planner counts its FE solves (static solves and time steps); how many a search
+            # takes is not known beforehand, so the line gives the count and the time so far
+            planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)
             try:
                 items.append((t0, planner.plan(abs(shift), direction, start_deg=pos, t0=t0)))
             except OutOfRange as e:
