@@ -1,0 +1,132 @@
+"""The FE's consistent mass, projected exactly once onto the reduced unknowns.
+
+Tissue nodes move with u = u_rest + V q, nodes a rigid body carries with x = X_c + c + R X.
+Their accelerations (plus alpha_M times their velocities, for mass-proportional damping) are
+a_f = V (q'' + alpha_M q') and a_k = E + R G X_k with E = c'' + alpha_M c' and
+G = hat(W' + alpha_M W) + hat(W)^2 (body-frame angular velocity W). The inertial forces
+M a projected with the same map therefore need only a few constant tensors, computed here
+from the mesh once:
+
+    M_r = V^T M_ff V                          (r, r)
+    B_i = sum_{j, k in i} m_jk V_j            (r, 3)   tissue-body coupling
+    D_i = sum_{j, k in i} m_jk V_j (x) X_k    (r, 3, 3) its first moment
+    m_ij, S1_ij, S2_ij, J_ij                  zeroth, first and second moments of the mass
+                                              between the carried nodes of bodies i and j
+
+(the nodal mass is m_jk I_3, so each tensor is a sum over node pairs). They reproduce the
+FE's inertial residual, its mass tangent T^T M T and kinetic energy to round-off, whatever
+the rotation.
+"""
+import numpy as np
+import scipy.sparse as sp
+
+from ..rigid import hat
+
+EPS = np.zeros((3, 3, 3))
+EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
+EPS[0, 2, 1] = EPS[2, 1, 0] = EPS[1, 0, 2] = -1.0
+
+
+def node_mass_matrix(assembler, n_nodes):
+    """Scalar consistent node mass (n, n) sparse: rho V / 20 (1 + delta_ab) per element pair."""
+    t = assembler.tets
+    mm = assembler.rho * assembler.V0 / 20.0
+    rows = np.repeat(t, 4, axis=1).ravel()
+    cols = np.tile(t, (1, 4)).ravel()
+    vals = (mm[:, None] * (1.0 + np.eye(4).ravel()[None, :])).ravel()
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_nodes, n_nodes))
+
+
+class ReducedInertia:
+    """Inertial terms of the reduced model. Vn: (n, 3, r) basis as a node field (zero rows
+    where a component is not free); bodies: the problem's RigidBody list; offsets: (n, 3)."""
+
+    def __init__(self, problem, Vn):
+        asm = problem.assembler
+        n, r = Vn.shape[0], Vn.shape[2]
+        Ms = node_mass_matrix(asm, n)
+        self.r = r
+        self.nb = len(problem.bodies)
+        self.Mr = sum(Vn[:, i, :].T @ (Ms @ Vn[:, i, :]) for i in range(3))
+        self.Mr = 0.5 * (self.Mr + self.Mr.T)
+        X = problem.offsets
+        self.B, self.D = [], []
+        for b in problem.bodies:
+            Msb = Ms[:, b.nodes]
+            ones, Xb = Msb @ np.ones(len(b.nodes)), Msb @ X[b.nodes]
+            self.B.append(np.stack([Vn[:, a, :].T @ ones for a in range(3)], axis=1))          # (r, 3)
+            self.D.append(np.stack([Vn[:, a, :].T @ Xb for a in range(3)], axis=1))            # (r, 3, 3)
+        self.m = np.zeros((self.nb, self.nb))
+        self.S1 = np.zeros((self.nb, self.nb, 3))
+        self.S2 = np.zeros((self.nb, self.nb, 3))
+        self.J = np.zeros((self.nb, self.nb, 3, 3))
+        for i, bi in enumerate(problem.bodies):
+            for j, bj in enumerate(problem.bodies):
+                Mij = Ms[bi.nodes][:, bj.nodes]
+                Xi, Xj = X[bi.nodes], X[bj.nodes]
+                self.m[i, j] = Mij.sum()
+                self.S1[i, j] = Xi.T @ (Mij @ np.ones(len(bj.nodes)))
+                self.S2[i, j] = Xj.T @ (Mij.T @ np.ones(len(bi.nodes)))
+                self.J[i, j] = Xi.T @ (Mij @ Xj)
+
+    @staticmethod
+    def body_motion(R, V, W, Vd, Wd, aM):
+        """(E, R G, R hat W): what a carried node's (acceleration + aM velocity) and velocity
+        are made of, x'' + aM x' = E + (R G) X, x' = V + (R hat W) X."""
+        hW = hat(W)
+        G = hat(Wd + aM * W) + hW @ hW
+        return Vd + aM * V, R @ G, R @ hW
+
+    def forces(self, qe, Rs, motions, out, moments):
+        """Inertial forces: out[:r] += tissue rows, out[r + 6 i:] += body i rows; moments[i] +=
+        sum_k f_k X_k^T over the body's carried nodes (for its geometric stiffness).
+        qe = q'' + aM q'; motions[i] = body_motion(...) of body i."""
+        r = self.r
+        out[:r] += self.Mr @ qe
+        for j, (E, RG, _) in enumerate(motions):
+            out[:r] += self.B[j] @ E + np.einsum("iam,am->i", self.D[j], RG)
+        for i in range(self.nb):
+            d = r + 6 * i
+            Ri = Rs[i]
+            Y = np.einsum("p,pdb->db", qe, self.D[i])  # sum_k (M_kf V qe)_k (x) X_k
+            out[d:d + 3] += self.B[i].T @ qe
+            out[d + 3:d + 6] += np.einsum("abc,cb->a", EPS, Ri.T @ Y)
+            moments[i] += Y
+            for j, (E, RG, _) in enumerate(motions):
+                out[d:d + 3] += self.m[i, j] * E + RG @ self.S2[i, j]
+                out[d + 3:d + 6] += np.cross(self.S1[i, j], Ri.T @ E) + np.einsum(
+                    "abc,cb->a", EPS, Ri.T @ RG @ self.J[i, j].T)
+                moments[i] += np.outer(E, self.S1[i, j]) + RG @ self.J[i, j].T
+
+    def tangent(self, Rs, scale, K):
+        """K += scale W^T T^T M T W (the FE's mass tangent, reduced)."""
+        r = self.r
+        K[:r, :r] += scale * self.Mr
+        for j in range(self.nb):
+            d = r + 6 * j
+            K[:r, d:d + 3] += scale * self.B[j]
+            K[d:d + 3, :r] += scale * self.B[j].T
+            rot = np.einsum("bcm,ab,iam->ic", EPS, Rs[j], self.D[j])
+            K[:r, d + 3:d + 6] += scale * rot
+            K[d + 3:d + 6, :r] += scale * rot.T
+        for i in range(self.nb):
+            di = r + 6 * i
+            for j in range(self.nb):
+                dj = r + 6 * j
+                Q = Rs[i].T @ Rs[j]
+                K[di:di + 3, dj:dj + 3] += scale * self.m[i, j] * np.eye(3)
+                K[di:di + 3, dj + 3:dj + 6] -= scale * Rs[j] @ hat(self.S2[i, j])
+                K[di + 3:di + 6, dj:dj + 3] += scale * hat(self.S1[i, j]) @ Rs[i].T
+                K[di + 3:di + 6, dj + 3:dj + 6] -= scale * np.einsum("abm,cdn,bc,mn->ad", EPS, EPS, Q, self.J[i, j])
+
+    def kinetic_energy(self, qdot, Vs, motions):
+        """1/2 v^T M v of the tissue and carried nodes (the bodies' own inertia excluded).
+        Vs[i]: centre velocity of body i; motions as in forces (uses R hat W)."""
+        ke = 0.5 * qdot @ self.Mr @ qdot
+        for j, (_, _, RW) in enumerate(motions):
+            ke += qdot @ (self.B[j] @ Vs[j] + np.einsum("iam,am->i", self.D[j], RW))
+        for i, (_, _, RWi) in enumerate(motions):
+            for j, (_, _, RWj) in enumerate(motions):
+                ke += 0.5 * (self.m[i, j] * Vs[i] @ Vs[j] + Vs[i] @ RWj @ self.S2[i, j]
+                             + (RWi @ self.S1[i, j]) @ Vs[j] + np.sum((RWi.T @ RWj) * self.J[i, j]))
+        return float(ke)

@@ -1,0 +1,249 @@
+"""Numba kernels of the reduced model: element and nodal-volume forces and tangents projected
+onto the reduced unknowns, over a sampled set only.
+
+A local mesh holds the sampled units' nodes; W[n] (n_local, 3, n_red) is the projection of
+node n: rows of the POD basis for free components, zero for fixed ones, [I, -R hat(X)] in the
+body's six columns for nodes a rigid body carries. A unit's projected force is W_e^T f_e and
+its projected tangent W_e^T K_e W_e, so nothing of mesh size is touched per call.
+
+The element family reuses the FE's element kernel (``assembly_kernels._element``) with zero
+density (the mass is projected exactly, once, in ``inertia``) and zero nodal pressure: the
+averaged-nodal-volume term is its own family of units, one per node group, whose energy
+V_g U(J_g) is local to the group's patch of elements.
+"""
+import numba as nb
+import numpy as np
+
+from ..assembly_kernels import _element, _gradient_into
+from ..material_kernels import add_pressure, volumetric
+from ..tensor import cofactor_into, det3
+
+_njit = nb.njit(cache=True, error_model="numpy")
+
+
+@_njit
+def _project_force(fe, tets, e, W, g):
+    """g = W_e^T fe for the (4, 3) force fe of local element e."""
+    g[:] = 0.0
+    for a in range(4):
+        n = tets[e, a]
+        for i in range(3):
+            f = fe[a, i]
+            if f != 0.0:
+                for c in range(W.shape[2]):
+                    g[c] += W[n, i, c] * f
+
+
+@_njit
+def _add_projected_tangent(Ke, tets, e, W, w, K, Y):
+    """K += w W_e^T Ke W_e for the (16, 3, 3) blocks Ke of local element e; Y (12, n_red) scratch."""
+    nr = W.shape[2]
+    for a in range(4):
+        for i in range(3):
+            for c in range(nr):
+                s = 0.0
+                for b in range(4):
+                    nb_ = tets[e, b]
+                    s += (Ke[4 * a + b, i, 0] * W[nb_, 0, c] + Ke[4 * a + b, i, 1] * W[nb_, 1, c]
+                          + Ke[4 * a + b, i, 2] * W[nb_, 2, c])
+                Y[3 * a + i, c] = s
+    for a in range(4):
+        n = tets[e, a]
+        for i in range(3):
+            for c1 in range(nr):
+                wv = w * W[n, i, c1]
+                if wv != 0.0:
+                    for c2 in range(nr):
+                        K[c1, c2] += wv * Y[3 * a + i, c2]
+
+
+@_njit
+def _blocks_from_stress(P, A, G, V, want_K, fe, Ke, D):
+    """Node forces fe_a = V P G_a and blocks K_ab = V G_a . A . G_b of one element."""
+    for a in range(4):
+        for i in range(3):
+            fe[a, i] = V * (P[i, 0] * G[a, 0] + P[i, 1] * G[a, 1] + P[i, 2] * G[a, 2])
+    if want_K:
+        for r in range(9):
+            for b in range(4):
+                for k in range(3):
+                    D[r, 3 * b + k] = A[r, 3 * k] * G[b, 0] + A[r, 3 * k + 1] * G[b, 1] + A[r, 3 * k + 2] * G[b, 2]
+        for a in range(4):
+            for b in range(4):
+                for i in range(3):
+                    for k in range(3):
+                        c = 3 * b + k
+                        Ke[4 * a + b, i, k] = V * (G[a, 0] * D[3 * i, c] + G[a, 1] * D[3 * i + 1, c]
+                                                   + G[a, 2] * D[3 * i + 2, c])
+
+
+@_njit
+def _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, zero,
+                  fe, Ke, S3, S9, F, Fd, H, P, A, D):
+    """Force and blocks of the element part of sampled element sel[t] (no mass, no nodal
+    pressure); returns its energy."""
+    return _element(sel[t], u, v, u, tets, dN, V0, code, params, fibre, act, nodal_vol, zero, eta, zero,
+                    0.0, cV, want_K, fe, Ke, S3, S9, F, Fd, H, P, A, D)
+
+
+@_njit
+def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, sel, w, W,
+                   r, K, fnode):
+    """Weighted element units: r += sum w_e W_e^T f_e, K += sum w_e W_e^T K_e W_e, fnode (local
+    node forces, weighted) += w_e f_e. Returns sum w_e W_e (the stored element energy)."""
+    nr = W.shape[2]
+    S3 = np.empty((10, 3, 3))
+    S9 = np.empty((2, 9, 9))
+    F = np.empty((3, 3))
+    Fd = np.empty((3, 3))
+    H = np.empty((3, 3))
+    P = np.empty((3, 3))
+    A = np.empty((9, 9))
+    D = np.empty((9, 12))
+    fe = np.empty((4, 3))
+    Ke = np.empty((16, 3, 3))
+    g = np.empty(nr)
+    Y = np.empty((12, nr))
+    zero = np.zeros(V0.shape[0])
+    energy = 0.0
+    for t in range(sel.shape[0]):
+        e = sel[t]
+        energy += w[t] * _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
+                                       cV, want_K, zero, fe, Ke, S3, S9, F, Fd, H, P, A, D)
+        _project_force(fe, tets, e, W, g)
+        for c in range(nr):
+            r[c] += w[t] * g[c]
+        for a in range(4):
+            for i in range(3):
+                fnode[tets[e, a], i] += w[t] * fe[a, i]
+        if want_K:
+            _add_projected_tangent(Ke, tets, e, W, w[t], K, Y)
+    return energy
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, sel, W, out):
+    """out[t] = W_e^T f_e for each element unit sel[t] (ECSW training)."""
+    zero = np.zeros(V0.shape[0])
+    for t in nb.prange(sel.shape[0]):
+        S3 = np.empty((10, 3, 3))
+        S9 = np.empty((2, 9, 9))
+        F = np.empty((3, 3))
+        Fd = np.empty((3, 3))
+        H = np.empty((3, 3))
+        P = np.empty((3, 3))
+        A = np.empty((9, 9))
+        D = np.empty((9, 12))
+        fe = np.empty((4, 3))
+        Ke = np.empty((16, 3, 3))
+        _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, 0.0, False, zero,
+                      fe, Ke, S3, S9, F, Fd, H, P, A, D)
+        _project_force(fe, tets, sel[t], W, out[t])
+
+
+@_njit
+def _group_unit(g, u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, want_K, fnode, w, r, K, gr,
+                gvec, F, H, P, A, D, fe, Ke, Y):
+    """One nodal-volume group: energy gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over the group's
+    elements. Adds w x (projected force, tangent) into r, K (K may be skipped: want_K False) and
+    w x node forces into fnode; gr receives the projected volume gradient W^T dJ_g V_g/dx.
+    Returns gV U(J_g)."""
+    nr = W.shape[2]
+    s = 0.0
+    for t in range(inc_ptr[g], inc_ptr[g + 1]):
+        e = inc_el[t]
+        _gradient_into(u, tets, e, dN[e], F)
+        for i in range(3):
+            F[i, i] += 1.0
+        s += 0.25 * V0[e] * det3(F)
+    U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
+    gr[:] = 0.0
+    for t in range(inc_ptr[g], inc_ptr[g + 1]):
+        e = inc_el[t]
+        G = dN[e]
+        _gradient_into(u, tets, e, G, F)
+        for i in range(3):
+            F[i, i] += 1.0
+        cofactor_into(F, H)
+        P[:, :] = 0.0
+        if want_K:
+            A[:, :] = 0.0
+        add_pressure(1.0, 0.0, F, H, want_K, P, A)  # d det F / dF = H, d2 det F = cross hessian
+        _blocks_from_stress(P, A, G, 0.25 * V0[e], want_K, fe, Ke, D)
+        _project_force(fe, tets, e, W, gvec)
+        for c in range(nr):
+            gr[c] += gvec[c]
+        for a in range(4):
+            for i in range(3):
+                fnode[tets[e, a], i] += w * dU * fe[a, i]
+        if want_K:
+            _add_projected_tangent(Ke, tets, e, W, w * dU, K, Y)
+    for c in range(nr):
+        r[c] += w * dU * gr[c]
+    if want_K:
+        c2 = w * d2U / gV[g]
+        for c in range(nr):
+            for d in range(nr):
+                K[c, d] += c2 * gr[c] * gr[d]
+    return gV[g] * U
+
+
+@_njit
+def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, r, K, fnode):
+    """Weighted nodal-volume units sel (indices into the local groups): r, K, fnode as in
+    element_family. Returns sum w_g gV U(J_g)."""
+    nr = W.shape[2]
+    F = np.empty((3, 3))
+    H = np.empty((3, 3))
+    P = np.empty((3, 3))
+    A = np.empty((9, 9))
+    D = np.empty((9, 12))
+    fe = np.empty((4, 3))
+    Ke = np.empty((16, 3, 3))
+    Y = np.empty((12, nr))
+    gr = np.empty(nr)
+    gvec = np.empty(nr)
+    energy = 0.0
+    for t in range(sel.shape[0]):
+        energy += w[t] * _group_unit(sel[t], u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, want_K,
+                                     fnode, w[t], r, K, gr, gvec, F, H, P, A, D, fe, Ke, Y)
+    return energy
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def group_contributions(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, sel, W, out):
+    """out[t] = projected force of nodal-volume unit sel[t] (ECSW training)."""
+    nr = W.shape[2]
+    for t in nb.prange(sel.shape[0]):
+        F = np.empty((3, 3))
+        H = np.empty((3, 3))
+        fe = np.empty((4, 3))
+        gvec = np.empty(nr)
+        out[t, :] = 0.0
+        _group_unit_force(sel[t], u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, out[t], gvec, F, H, fe)
+
+
+@_njit
+def _group_unit_force(g, u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, r, gvec, F, H, fe):
+    """Projected force U'(J_g) W^T grad(V_g J_g) of one group, added into r (no node forces)."""
+    s = 0.0
+    for t in range(inc_ptr[g], inc_ptr[g + 1]):
+        e = inc_el[t]
+        _gradient_into(u, tets, e, dN[e], F)
+        for i in range(3):
+            F[i, i] += 1.0
+        s += 0.25 * V0[e] * det3(F)
+    U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
+    for t in range(inc_ptr[g], inc_ptr[g + 1]):
+        e = inc_el[t]
+        G = dN[e]
+        _gradient_into(u, tets, e, G, F)
+        for i in range(3):
+            F[i, i] += 1.0
+        cofactor_into(F, H)
+        for a in range(4):
+            for i in range(3):
+                fe[a, i] = 0.25 * V0[e] * dU * (H[i, 0] * G[a, 0] + H[i, 1] * G[a, 1] + H[i, 2] * G[a, 2])
+        _project_force(fe, tets, e, W, gvec)
+        for c in range(r.shape[0]):
+            r[c] += gvec[c]

@@ -1,0 +1,340 @@
+"""The reduced FE problem: tissue u = u_rest + V q, rigid bodies exact, internal forces
+summed over sampled, weighted units (ECSW), mass projected once.
+
+Unknowns: q (r), then 6 per rigid body (centre translation, body-frame rotation increment),
+as in ``Problem``. It offers what ``integrators.newton`` and ``GeneralizedAlpha`` ask of a
+problem (evaluate, displace, apply_dirichlet, matrix, length_scale), so the reduced system
+is stepped by the same generalized-alpha and Newton as the FE (``integrator``).
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..problem import BodyState, State
+from ..rigid import exp_so3, hat
+from . import kernels
+from .inertia import ReducedInertia
+
+
+@dataclass
+class ReducedState:
+    """Reduced coordinates q of the tissue, exact body poses, and the reduced velocity,
+    acceleration and pseudo-acceleration (r + 6 per body each)."""
+    t: float
+    q: np.ndarray
+    bodies: list
+    v: np.ndarray
+    vdot: np.ndarray
+    a: np.ndarray
+
+    def copy(self):
+        return ReducedState(self.t, self.q.copy(), [b.copy() for b in self.bodies], self.v.copy(),
+                            self.vdot.copy(), self.a.copy())
+
+
+@dataclass
+class Sampling:
+    """The units a reduced model sums, with their non-negative weights: elements (indices into
+    the assembler's elements) and averaged-nodal-volume groups (indices into its groups)."""
+    elements: np.ndarray
+    element_weights: np.ndarray
+    groups: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    group_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self):
+        self.elements = np.asarray(self.elements, np.int64)
+        self.element_weights = np.asarray(self.element_weights, float)
+        self.groups = np.asarray(self.groups, np.int64)
+        self.group_weights = np.asarray(self.group_weights, float)
+        for what, idx, w in (("element", self.elements, self.element_weights),
+                             ("group", self.groups, self.group_weights)):
+            if idx.shape != w.shape:
+                raise ValueError(f"{len(idx)} sampled {what}s but {len(w)} weights")
+            if np.any(w < 0) or not np.all(np.isfinite(w)):
+                raise ValueError(f"{what} weights must be finite and non-negative")
+
+    @classmethod
+    def full(cls, problem):
+        """Every unit at weight 1: the projection without hyper-reduction."""
+        asm = problem.assembler
+        m, ng = len(asm.elements), len(asm.gV)
+        return cls(np.arange(m), np.ones(m), np.arange(ng), np.ones(ng))
+
+
+def basis_node_field(problem, V):
+    """The basis as a node field (n, 3, r): rows of V at free components, zero elsewhere."""
+    Vn = np.zeros((problem.mesh.n_nodes, 3, V.shape[1]))
+    Vn[problem._free_mask] = V[problem._free_red]
+    return Vn
+
+
+class ReducedProblem:
+    def __init__(self, problem, V, u_rest, sampling=None):
+        """problem: the FE Problem; V: (n_free, r) orthonormal basis of the free components;
+        u_rest: (n, 3) node displacement the tissue is expanded about (it carries the
+        prescribed values, which must be constants); sampling: Sampling (default: all units)."""
+        self.problem = problem.finalize()
+        V = np.ascontiguousarray(V, dtype=float)
+        if V.ndim != 2 or V.shape[0] != problem.n_free:
+            raise ValueError(f"basis must be (n_free={problem.n_free}, r), got {V.shape}")
+        if not np.allclose(V.T @ V, np.eye(V.shape[1]), atol=1e-10):
+            raise ValueError("basis columns must be orthonormal")
+        for nodes, comps, fn in problem._dirichlet:
+            if not getattr(fn, "constant", False):
+                raise ValueError("the reduced model needs constant prescribed displacements")
+            if not np.allclose(u_rest[np.ix_(nodes, comps)], fn(0.0)):
+                raise ValueError("u_rest does not meet the prescribed displacements")
+        self.V = V
+        self.u_rest = np.asarray(u_rest, float).copy()
+        self.r = V.shape[1]
+        self.nb = len(problem.bodies)
+        self.n_dofs = self.r + 6 * self.nb
+        self.body_dof0 = self.r + 6 * np.arange(self.nb)
+        self.length_scale = problem.length_scale
+        self.bodies = problem.bodies
+        self.sampling = sampling or Sampling.full(problem)
+        Vn = basis_node_field(problem, V)
+        self.inertia = ReducedInertia(problem, Vn)
+        self._build_local(Vn)
+        self._build_loads(Vn)
+
+    # ------------------------------------------------------------------ set-up
+    def _build_local(self, Vn):
+        """Local mesh of the sampled units: their elements, nodes, projection rows."""
+        asm, s = self.problem.assembler, self.sampling
+        if np.any(s.elements >= len(asm.elements)) or np.any(s.groups >= len(asm.gV)):
+            raise ValueError("sampled units out of range for this problem")
+        patch = [asm.nv_elems[asm.inc_elem[asm.inc_ptr[g]:asm.inc_ptr[g + 1]]] for g in s.groups]
+        L = np.unique(np.concatenate([s.elements] + patch)).astype(np.int64)
+        self.local_elements = L
+        nodes, ltets = np.unique(asm.tets[L], return_inverse=True)
+        self.local_nodes = nodes
+        self.tets = ltets.reshape(-1, 4).astype(np.int64)
+        take = lambda a: np.ascontiguousarray(a[L])  # noqa: E731
+        self.dN, self.V0, self.code, self.params = take(asm.dN), take(asm.V0), take(asm.code), take(asm.params)
+        self.fibre, self.eta, self.nodal_vol = take(asm.fibre), take(asm.eta), take(asm.nodal_vol)
+        self.el_sel = np.searchsorted(L, s.elements).astype(np.int64)
+        self.el_w = s.element_weights.copy()
+        ptr = [0]
+        for p in patch:
+            ptr.append(ptr[-1] + len(p))
+        self.g_ptr = np.array(ptr, np.int64)
+        self.g_el = np.searchsorted(L, np.concatenate(patch)).astype(np.int64) if patch else np.zeros(0, np.int64)
+        self.gV = asm.gV[s.groups].copy() if len(s.groups) else np.zeros(0)
+        self.gcode = asm.gcode[s.groups].copy() if len(s.groups) else np.zeros(0, np.int64)
+        self.gparams = asm.gparams[s.groups].copy() if len(s.groups) else np.zeros((0, self.params.shape[1]))
+        self.g_sel = np.arange(len(s.groups), dtype=np.int64)
+        self.g_w = s.group_weights.copy()
+        # projection rows: basis rows for free components, body columns for carried nodes
+        self.W = np.zeros((len(nodes), 3, self.n_dofs))
+        self.W[:, :, :self.r] = Vn[nodes]
+        self.Vloc = np.ascontiguousarray(Vn[nodes])
+        self.u0_loc = self.u_rest[nodes].copy()
+        nb_of = self.problem.node_body[nodes]
+        self.carried = [np.flatnonzero(nb_of == i) for i in range(self.nb)]
+        self.carried_X = [self.problem.offsets[nodes[c]] for c in self.carried]
+        for i, c in enumerate(self.carried):
+            d = self.body_dof0[i]
+            self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
+        # activations of the local elements
+        self._act = []
+        for idx, fn in self.problem._activations:
+            pos = np.flatnonzero(np.isin(L, idx))
+            if len(pos):
+                self._act.append((pos, fn))
+
+    def _build_loads(self, Vn):
+        """Dead node loads (gravity on the node masses, tractions, node forces) as
+        (nodes, weights or None, fn): node force = weight x fn(t), or fn(t) itself."""
+        pb = self.problem
+        loads = []
+        if np.any(pb.gravity):
+            nodes = np.flatnonzero(pb._node_mass > 0)
+            g = pb.gravity.copy()
+            loads.append((nodes, pb._node_mass[nodes], lambda t: g))
+        for k, (tri, fn) in enumerate(pb._tractions):
+            w = pb._traction_weights(k, tri)
+            nodes = np.flatnonzero(w > 0)
+            loads.append((nodes, w[nodes], fn))
+        for nodes, fn in pb._node_forces:
+            loads.append((nodes, None, fn))
+        self._loads = [(nodes, w, fn, np.ascontiguousarray(Vn[nodes]), pb.node_body[nodes],
+                        pb.offsets[nodes]) for nodes, w, fn in loads]
+
+    # ------------------------------------------------------------------ states
+    def reduce(self, state):
+        """A full State -> ReducedState (orthogonal projection of the tissue displacement)."""
+        pb, r = self.problem, self.r
+        du = state.u[pb._free_mask] - self.u_rest[pb._free_mask]
+        proj = lambda x: np.concatenate([self.V.T @ x[:pb.n_free], x[pb.n_free:]])  # noqa: E731
+        return ReducedState(state.t, self.V.T @ du, [b.copy() for b in state.bodies], proj(state.v),
+                            proj(state.vdot), proj(state.a))
+
+    def lift(self, rs):
+        """A ReducedState -> the full State it stands for (markers, export, checks)."""
+        pb = self.problem
+        u = self.u_rest.copy()
+        u[pb._free_mask] += self.V @ rs.q
+        up = lambda x: np.concatenate([self.V @ x[:self.r], x[self.r:]])  # noqa: E731
+        return State(rs.t, u, [b.copy() for b in rs.bodies], up(rs.v), up(rs.vdot), up(rs.a))
+
+    def initial_state(self, t=0.0):
+        """At u_rest, bodies at rest in their reference pose."""
+        z = np.zeros(self.n_dofs)
+        return ReducedState(t, np.zeros(self.r), [BodyState() for _ in self.bodies], z.copy(), z.copy(), z.copy())
+
+    def finalize(self):
+        return self
+
+    def apply_dirichlet(self, state, t):
+        """Prescribed values are constants carried by u_rest: nothing to do."""
+
+    def displace(self, state, dd):
+        state.q = state.q + dd[:self.r]
+        for i, bs in enumerate(state.bodies):
+            d = self.body_dof0[i]
+            bs.c = bs.c + dd[d:d + 3]
+            bs.R = bs.R @ exp_so3(dd[d + 3:d + 6])
+
+    def matrix(self, data):
+        return data
+
+    # ---------------------------------------------------------------- residual
+    def _local_fields(self, state, dynamic):
+        """Local node displacement and velocity (n_local, 3); sets the carried rows of W."""
+        r = self.r
+        u = self.u0_loc + self.Vloc @ state.q
+        v = self.Vloc @ state.v[:r] if dynamic else np.zeros_like(u)
+        for i, (c, X) in enumerate(zip(self.carried, self.carried_X)):
+            if not len(c):
+                continue
+            bs, d = state.bodies[i], self.body_dof0[i]
+            RX = X @ bs.R.T
+            u[c] = bs.c + RX - X
+            if dynamic:
+                v[c] = state.v[d:d + 3] + np.cross(state.v[d + 3:d + 6], X) @ bs.R.T
+            self.W[c, :, d + 3:d + 6] = -(_hats(RX) @ bs.R)
+        return u, v
+
+    def activation_at(self, t):
+        act = np.zeros(len(self.local_elements))
+        for pos, fn in self._act:
+            act[pos] = fn(t)
+        return act
+
+    def evaluate(self, state, cM=0.0, cV=0.0, dynamic=True, want_K=True):
+        """Reduced residual r = W^T (f_int + inertia + damping - f_ext) + body terms and its
+        dense tangent (for dv/dd = cV, dvdot/dd = cM), as Problem.evaluate."""
+        pb, r = self.problem, self.r
+        aM = pb.mass_damping if dynamic else 0.0
+        if not dynamic:
+            cM = cV = 0.0
+        u, v = self._local_fields(state, dynamic)
+        res = np.zeros(self.n_dofs)
+        K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else np.zeros((0, 0))
+        fnode = np.zeros((len(self.local_nodes), 3))
+        act = self.activation_at(state.t)
+        energy = kernels.element_family(u, v, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
+                                        self.nodal_vol, self.eta, float(cV), want_K, self.el_sel, self.el_w, self.W,
+                                        res, K, fnode)
+        if len(self.g_sel):
+            energy += kernels.group_family(u, self.tets, self.dN, self.V0, self.g_ptr, self.g_el, self.gV, self.gcode,
+                                           self.gparams, want_K, self.g_sel, self.g_w, self.W, res, K, fnode)
+        moments = [fnode[c].T @ X for c, X in zip(self.carried, self.carried_X)]
+        Rs = [bs.R for bs in state.bodies]
+        if dynamic:
+            motions = []
+            for i, bs in enumerate(state.bodies):
+                d = self.body_dof0[i]
+                motions.append(ReducedInertia.body_motion(bs.R, state.v[d:d + 3], state.v[d + 3:d + 6],
+                                                          state.vdot[d:d + 3], state.vdot[d + 3:d + 6], aM))
+            self.inertia.forces(state.vdot[:r] + aM * state.v[:r], Rs, motions, res, moments)
+            if want_K:
+                self.inertia.tangent(Rs, cM + aM * cV, K)
+        scale = res.copy()
+        self._external(state, Rs, res, moments)
+        for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
+            self._body_terms(i, b, bs, state, moments[i], res, K, cM, cV, aM, dynamic, want_K)
+        return res, (0.5 * (K + K.T) if want_K else None), {"energy": energy, "node_forces": scale}
+
+    def _external(self, state, Rs, res, moments):
+        """res -= W^T f_ext of the dead node loads; moments -= their moments on carried nodes."""
+        r = self.r
+        for nodes, w, fn, Vrows, body, X in self._loads:
+            F = np.broadcast_to(fn(state.t), (len(nodes), 3))
+            if w is not None:
+                F = w[:, None] * F
+            res[:r] -= np.einsum("nic,ni->c", Vrows, F)
+            for i in range(self.nb):
+                sel = body == i
+                if np.any(sel):
+                    d = self.body_dof0[i]
+                    Fs, Xs = F[sel], X[sel]
+                    res[d:d + 3] -= Fs.sum(axis=0)
+                    res[d + 3:d + 6] -= np.cross(Xs, Fs @ Rs[i]).sum(axis=0)
+                    moments[i] -= Fs.T @ Xs
+
+    def _body_terms(self, i, b, bs, state, moment, res, K, cM, cV, aM, dynamic, want_K):
+        """A body's own inertia, loads and spring, and the geometric stiffness of the forces on
+        its carried nodes (moment = sum_k f_k X_k^T): Problem._body_terms in reduced indices."""
+        pb = self.problem
+        d = self.body_dof0[i]
+        t = state.t
+        V, W = state.v[d:d + 3], state.v[d + 3:d + 6]
+        Vd, Wd = state.vdot[d:d + 3], state.vdot[d + 3:d + 6]
+        J = b.inertia
+        if dynamic:
+            res[d:d + 3] += b.mass * (Vd + aM * V)
+            res[d + 3:d + 6] += J @ (Wd + aM * W) + np.cross(W, J @ W)
+        res[d:d + 3] -= b.mass * pb.gravity
+        Rt = bs.R.T
+        G = np.zeros((3, 3))
+        for bi, fn, off in pb._body_forces:
+            if bi != i:
+                continue
+            F = fn(t)
+            res[d:d + 3] -= F
+            if off is not None:
+                g = Rt @ F
+                res[d + 3:d + 6] -= np.cross(off, g)
+                G -= 0.5 * (np.outer(g, off) + np.outer(off, g)) - np.dot(g, off) * np.eye(3)
+        for bi, fn in pb._body_torques:
+            if bi == i:
+                res[d + 3:d + 6] -= Rt @ fn(t)
+        k_s = pb._body_springs.get(i, np.zeros(3))
+        res[d:d + 3] += k_s * bs.c
+        if not want_K:
+            return
+        Kb = K[d:d + 6, d:d + 6]
+        Kb[:3, :3] += np.diag(k_s)
+        if dynamic:
+            Kb[:3, :3] += (cM + aM * cV) * b.mass * np.eye(3)
+            Kb[3:, 3:] += (cM + aM * cV) * J
+        gX = Rt @ moment
+        G += 0.5 * (gX + gX.T) - np.trace(gX) * np.eye(3)
+        Kb[3:, 3:] += G
+
+    # ------------------------------------------------------------------ energy
+    def kinetic_energy(self, state):
+        r = self.r
+        motions, Vs = [], []
+        ke = 0.0
+        for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
+            d = self.body_dof0[i]
+            V, W = state.v[d:d + 3], state.v[d + 3:d + 6]
+            motions.append((None, None, bs.R @ hat(W)))
+            Vs.append(V)
+            ke += 0.5 * b.mass * V @ V + 0.5 * W @ b.inertia @ W
+        return ke + self.inertia.kinetic_energy(state.v[:r], Vs, motions)
+
+    def strain_energy(self, state):
+        """The (weighted) stored energy of the tissue."""
+        return self.evaluate(state, dynamic=False, want_K=False)[2]["energy"]
+
+
+def _hats(x):
+    """hat() of each row of x (k, 3) -> (k, 3, 3)."""
+    H = np.zeros((len(x), 3, 3))
+    H[:, 0, 1], H[:, 0, 2], H[:, 1, 2] = -x[:, 2], x[:, 1], -x[:, 0]
+    H[:, 1, 0], H[:, 2, 0], H[:, 2, 1] = x[:, 2], -x[:, 1], x[:, 0]
+    return H
