@@ -41,6 +41,8 @@ class ReducedInertia:
     """Inertial terms of the reduced model. Vn: (n, 3, r) basis as a node field (zero rows
     where a component is not free); bodies: the problem's RigidBody list; offsets: (n, 3)."""
 
+    ARRAYS = ("Mr", "B", "D", "m", "S1", "S2", "J")
+
     def __init__(self, problem, Vn):
         asm = problem.assembler
         n, r = Vn.shape[0], Vn.shape[2]
@@ -68,6 +70,20 @@ class ReducedInertia:
                 self.S1[i, j] = Xi.T @ (Mij @ np.ones(len(bj.nodes)))
                 self.S2[i, j] = Xj.T @ (Mij.T @ np.ones(len(bi.nodes)))
                 self.J[i, j] = Xi.T @ (Mij @ Xj)
+
+    def arrays(self):
+        """The projected mass as named arrays (what a ReducedModel file keeps)."""
+        return {"Mr": self.Mr, "B": np.array(self.B).reshape(self.nb, self.r, 3),
+                "D": np.array(self.D).reshape(self.nb, self.r, 3, 3), "m": self.m, "S1": self.S1, "S2": self.S2,
+                "J": self.J}
+
+    @classmethod
+    def from_arrays(cls, arrays):
+        self = cls.__new__(cls)
+        self.Mr, self.m, self.S1, self.S2, self.J = (np.asarray(arrays[k], float) for k in ("Mr", "m", "S1", "S2", "J"))
+        self.r, self.nb = self.Mr.shape[0], self.m.shape[0]
+        self.B, self.D = list(np.asarray(arrays["B"], float)), list(np.asarray(arrays["D"], float))
+        return self
 
     @staticmethod
     def body_motion(R, V, W, Vd, Wd, aM):

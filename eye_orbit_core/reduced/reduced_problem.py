@@ -69,10 +69,11 @@ def basis_node_field(problem, V):
 
 
 class ReducedProblem:
-    def __init__(self, problem, V, u_rest, sampling=None):
+    def __init__(self, problem, V, u_rest, sampling=None, inertia=None):
         """problem: the FE Problem; V: (n_free, r) orthonormal basis of the free components;
         u_rest: (n, 3) node displacement the tissue is expanded about (it carries the
-        prescribed values, which must be constants); sampling: Sampling (default: all units)."""
+        prescribed values, which must be constants); sampling: Sampling (default: all units);
+        inertia: a ReducedInertia already projected for V (default: project it now)."""
         self.problem = problem.finalize()
         V = np.ascontiguousarray(V, dtype=float)
         if V.ndim != 2 or V.shape[0] != problem.n_free:
@@ -94,7 +95,9 @@ class ReducedProblem:
         self.bodies = problem.bodies
         self.sampling = sampling or Sampling.full(problem)
         Vn = basis_node_field(problem, V)
-        self.inertia = ReducedInertia(problem, Vn)
+        self.inertia = inertia if inertia is not None else ReducedInertia(problem, Vn)
+        if self.inertia.Mr.shape != (self.r, self.r) or self.inertia.nb != self.nb:
+            raise ValueError("the projected mass does not belong to this basis and these bodies")
         self._build_local(Vn)
         self._build_loads(Vn)
 

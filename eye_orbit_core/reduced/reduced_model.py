@@ -1,0 +1,82 @@
+"""A trained reduced model in one .npz file: basis, expansion point, rest state, sampled units
+and weights, projected mass, and metadata (the FE model hash it was trained for, the
+parameter set, the training commands and fit residuals). Loading it checks the hash: a
+reduced model is only valid for the FE model it was trained from."""
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..problem import BodyState
+from .inertia import ReducedInertia
+from .reduced_problem import ReducedProblem, ReducedState, Sampling
+
+FORMAT = 1
+
+
+class ModelMismatchError(ValueError):
+    """The reduced model was trained for another FE model."""
+
+
+@dataclass
+class ReducedModel:
+    V: np.ndarray                 # (n_free, r) orthonormal POD basis
+    u_rest: np.ndarray            # (n, 3) expansion point (carries the prescribed values)
+    rest_bodies: list             # BodyState per rigid body at rest
+    sampling: Sampling
+    inertia: dict                 # ReducedInertia.arrays()
+    metadata: dict = field(default_factory=dict)  # model_hash, parameter_set, training, fits
+
+    @property
+    def r(self):
+        return self.V.shape[1]
+
+    def problem_for(self, problem, model_hash=None):
+        """The ReducedProblem of this model on its FE problem (checked against model_hash)."""
+        self.check(model_hash)
+        return ReducedProblem(problem, self.V, self.u_rest, self.sampling, ReducedInertia.from_arrays(self.inertia))
+
+    def rest_state(self, t=0.0):
+        """The resting state in reduced coordinates (q = 0 at u_rest, no motion)."""
+        z = np.zeros(self.r + 6 * len(self.rest_bodies))
+        return ReducedState(t, np.zeros(self.r), [b.copy() for b in self.rest_bodies], z.copy(), z.copy(), z.copy())
+
+    def check(self, model_hash):
+        if model_hash is None:
+            return
+        mine = self.metadata.get("model_hash")
+        if mine != model_hash:
+            raise ModelMismatchError(f"this reduced model was trained for FE model hash {mine}, not {model_hash}: "
+                                     "train one for this model with `eye-orbit rom train`")
+
+    def save(self, path):
+        arrays = {"V": self.V, "u_rest": self.u_rest,
+                  "rest_c": np.array([b.c for b in self.rest_bodies]).reshape(-1, 3),
+                  "rest_R": np.array([b.R for b in self.rest_bodies]).reshape(-1, 3, 3),
+                  "elements": self.sampling.elements, "element_weights": self.sampling.element_weights,
+                  "groups": self.sampling.groups, "group_weights": self.sampling.group_weights,
+                  "metadata": np.array(json.dumps({"format": FORMAT, **self.metadata}, default=str))}
+        arrays.update({f"mass_{k}": np.asarray(v) for k, v in self.inertia.items()})
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path, model_hash=None):
+        """Read a model; with model_hash, refuse one trained for another FE model."""
+        try:
+            d = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise ValueError(f"reduced model {path}: not readable ({e})") from None
+        with d:
+            try:
+                meta = json.loads(str(d["metadata"]))
+                if meta.get("format") != FORMAT:
+                    raise ValueError(f"reduced model {path}: format {meta.get('format')}, this code reads {FORMAT}; "
+                                     "train it again with `eye-orbit rom train`")
+                bodies = [BodyState(c.copy(), R.copy()) for c, R in zip(d["rest_c"], d["rest_R"])]
+                model = cls(d["V"], d["u_rest"], bodies,
+                            Sampling(d["elements"], d["element_weights"], d["groups"], d["group_weights"]),
+                            {k: d[f"mass_{k}"] for k in ReducedInertia.ARRAYS}, meta)
+            except KeyError as e:
+                raise ValueError(f"reduced model {path}: missing {e}; train it again with `eye-orbit rom train`") from None
+        model.check(model_hash)
+        return model
