@@ -1,0 +1,230 @@
+"""The reduced model's machinery on a small FE problem: a block, half muscle (Hill term with
+force-velocity factor, viscosity), half fat, both with averaged nodal volumes, clamped at one
+end and carried by a rigid plate at the other, loaded by a force and a torque on the plate."""
+import numba
+import numpy as np
+import pytest
+
+from eye_orbit_core.integrators import GeneralizedAlpha, NewtonSettings
+from eye_orbit_core.materials import muscle, neo_hooke_from_E_nu
+from eye_orbit_core.mesh import Mesh, box
+from eye_orbit_core.problem import Problem
+from eye_orbit_core.reduced import (ModelMismatchError, ReducedGeneralizedAlpha, ReducedModel, ReducedProblem,
+                                    Sampling, ecsw, pod, train)
+from eye_orbit_core.rigid import RigidBody, exp_so3
+
+L, WIDTH, DT, STEPS = 0.02, 0.004, 1e-3, 20
+TIGHT = NewtonSettings(rtol=1e-12, atol=0.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def serial_kernels():
+    """One numba thread: on a shared machine the parallel FE kernels of a 100-DOF problem
+    spend their time waiting for each other."""
+    k = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(k)
+
+
+def block(viscosity=1.0, damping=0.0, gravity=None, loads=True, activation=True, cells=(4, 1, 1)):
+    mesh = box(L, WIDTH, WIDTH, *cells, origin=(0.0, -WIDTH / 2, -WIDTH / 2))
+    c = mesh.nodes[mesh.tets].mean(axis=1)
+    mesh = Mesh(mesh.nodes, mesh.tets, np.where(c[:, 0] < L / 2, 0, 1), {"muscle": 0, "fat": 1}, None,
+                mesh.node_sets, mesh.surface_sets)
+    mesh.fibres[:] = (1.0, 0.0, 0.0)
+    mus = muscle(17.92e3, 15.0, 1.0, 0.7866, kappa=100.0, density=1060.0, viscosity=viscosity, volumetric="nodal",
+                 hill=(2e5, 0.5, 1.0, 3.0))
+    fat = neo_hooke_from_E_nu(2000.0, 0.49, density=1000.0, volumetric="nodal", viscosity=viscosity)
+    pb = Problem(mesh, {"muscle": mus, "fat": fat}, gravity=gravity, mass_damping=damping)
+    pb.fix(mesh.node_sets["xmin"])
+    pb.add_rigid_body(RigidBody("plate", mesh.node_sets["xmax"], 7.5e-3, 7.5e-3 * WIDTH ** 2 / 6, [L, 0.0, 0.0]))
+    if loads:
+        pb.add_body_torque("plate", lambda t: [2e-5 * np.sin(200 * t), 1e-5, 0.0])
+        pb.add_body_force("plate", lambda t: [0.02, 0.01 * np.sin(300 * t), 0.0])
+        pb.add_traction(mesh.surface_sets["ymax"], lambda t: [0.0, 20.0 * min(t / 0.01, 1.0), 0.0])
+    if activation:
+        pb.set_activation("muscle", lambda t: 0.1 + 0.3 * min(t / 0.01, 1.0))
+    return pb.finalize()
+
+
+def fe_run(pb, state, steps=STEPS, h=DT, rho_inf=0.8, settings=TIGHT):
+    ga = GeneralizedAlpha(pb, rho_inf, settings)
+    out = [state]
+    for _ in range(steps):
+        out.append(ga.advance(out[-1], h))
+    return out
+
+
+def rom_run(rp, state, steps=STEPS, h=DT, rho_inf=0.8, settings=TIGHT):
+    ga = ReducedGeneralizedAlpha(rp, rho_inf, settings)
+    out = [state]
+    for _ in range(steps):
+        out.append(ga.advance(out[-1], h))
+    assert len(ga.last_stats) == 1 and ga.last_stats[0][1].iterations >= 1
+    return out
+
+
+_cache = {}
+
+
+def fe_trajectory(cells=(4, 1, 1)):
+    if cells not in _cache:
+        pb = block(cells=cells)
+        _cache[cells] = (pb, fe_run(pb, pb.initial_state()))
+    return _cache[cells]
+
+
+def moved_state(pb, rng):
+    s = pb.initial_state(0.004)
+    free = pb._free_mask
+    s.u[free] = 2e-4 * rng.standard_normal(free.sum())
+    s.bodies[0].c = 2e-4 * rng.standard_normal(3)
+    s.bodies[0].R = exp_so3([0.1, -0.2, 0.15])
+    s.v[:] = 1e-2 * rng.standard_normal(pb.n_dofs)
+    s.vdot[:] = rng.standard_normal(pb.n_dofs)
+    return s
+
+
+def test_full_basis_residual_tangent_and_energies_are_the_fe_ones(rng):
+    """Every term (elements, nodal volumes, projected mass with a rotated, spinning body, mass
+    damping, gravity, tractions, body loads, geometric stiffness) against Problem.evaluate."""
+    pb = block(damping=3.0, gravity=[0.0, -9.81, 0.0])
+    s = moved_state(pb, rng)
+    rp = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
+    rs = rp.reduce(s)
+    cM, cV = 3e5, 600.0
+    r, data, info = pb.evaluate(s, cM, cV)
+    K = pb.matrix(data).toarray()
+    rr, KK, ii = rp.evaluate(rs, cM, cV)
+    assert np.abs(r - rr).max() <= 1e-13 * np.abs(r).max()
+    assert np.abs(K - KK).max() <= 1e-13 * np.abs(K).max()
+    assert abs(ii["energy"] - info["energy"]) <= 1e-14 * info["energy"]
+    assert abs(rp.kinetic_energy(rs) - pb.kinetic_energy(s)) <= 1e-14 * pb.kinetic_energy(s)
+    # the state round-trips
+    back = rp.lift(rs)
+    assert np.array_equal(back.u[pb._free_mask], s.u[pb._free_mask]) and np.array_equal(back.v, s.v)
+
+
+def test_full_basis_reproduces_the_fe_trajectory_to_round_off():
+    pb, fe = fe_trajectory()
+    rp = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
+    rom = rom_run(rp, rp.reduce(fe[0]))
+    scale = max(np.abs(s.u).max() for s in fe)
+    assert scale > 1e-4, "the test is meant to move"
+    for a, b in zip(fe, rom):
+        lifted = rp.lift(b)
+        assert np.abs(lifted.u[pb._free_mask] - a.u[pb._free_mask]).max() <= 1e-11 * scale
+        assert np.abs(lifted.bodies[0].R - a.bodies[0].R).max() <= 1e-12
+        assert np.abs(lifted.v - a.v).max() <= 1e-10 * np.abs(a.v).max() + 1e-300
+
+
+def test_truncated_basis_error_falls_as_modes_are_added():
+    pb, fe = fe_trajectory()
+    rest = fe[0]
+    S = np.stack([s.u[pb._free_mask] for s in fe], axis=1)
+    errors, modes = [], []
+    for tol in (1e-2, 1e-4, 1e-6, 1e-8):
+        V, _ = pod(S, tol)
+        rp = ReducedProblem(pb, V, rest.u)
+        rom = rom_run(rp, rp.reduce(rest))
+        errors.append(max(np.abs(rp.lift(b).u - a.u)[pb._free_mask].max() for a, b in zip(fe, rom)) / np.abs(S).max())
+        modes.append(V.shape[1])
+    assert modes == sorted(set(modes)), modes
+    assert all(a > b for a, b in zip(errors, errors[1:])), f"modes {modes}: errors {errors}"
+    assert errors[-1] < 1e-3, f"modes {modes}: errors {errors}"
+
+
+def test_ecsw_weights_meet_the_tolerance_and_the_error_falls_with_it():
+    pb, fe = fe_trajectory((6, 2, 2))
+    S = np.stack([s.u[pb._free_mask] for s in fe], axis=1)
+    V, _ = pod(S, 1e-6)
+    full = ReducedProblem(pb, V, fe[0].u)
+    snaps = [full.reduce(s) for s in fe]
+    gal = rom_run(full, full.reduce(fe[0]))
+    m, ng = len(pb.assembler.elements), len(pb.assembler.gV)
+    errors, counts = [], []
+    for tol in (1e-2, 1e-3, 1e-4):
+        sampling, report = ecsw.train(full, snaps, tol)
+        assert report.element_residual <= tol and report.group_residual <= tol
+        assert np.all(sampling.element_weights > 0) and np.all(sampling.group_weights > 0)
+        assert 0 < len(sampling.elements) < m and 0 < len(sampling.groups) < ng
+        counts.append(len(sampling.elements) + len(sampling.groups))
+        hr = ReducedProblem(pb, V, fe[0].u, sampling)
+        # the sampled, weighted sum is what the fit weighted (inertia, loads and body terms
+        # are the same in both problems, so the residuals differ by the fit's error)
+        Ce, Cg = ecsw.unit_contributions(full, snaps[-1])
+        fit_error = (Ce[sampling.elements].T @ sampling.element_weights + Cg[sampling.groups].T @ sampling.group_weights
+                     - Ce.sum(axis=0) - Cg.sum(axis=0))
+        diff = hr.evaluate(snaps[-1], want_K=False)[0] - full.evaluate(snaps[-1], want_K=False)[0]
+        assert np.allclose(diff, fit_error, rtol=1e-8, atol=1e-10 * np.abs(Ce.sum(axis=0)).max())
+        hyp = rom_run(hr, hr.reduce(fe[0]))
+        errors.append(max(np.abs(hr.lift(b).u - full.lift(a).u).max() for a, b in zip(gal, hyp)) / np.abs(S).max())
+    assert all(a > b for a, b in zip(errors, errors[1:])), f"errors {errors} with {counts} units of {m + ng}"
+    assert all(a < b for a, b in zip(counts, counts[1:])), counts
+    assert errors[-1] < 1e-2, f"errors {errors} with {counts} units of {m + ng}"
+
+
+def energy_drift(run, energy):
+    E = np.array([energy(s) for s in run])
+    return np.abs(E - E[0]).max() / E[0], E
+
+
+def test_without_damping_the_reduced_energy_is_conserved_like_the_fe():
+    """rho_inf = 1, no viscosity, no loads, constant activation: a free vibration. The reduced
+    energy (ECSW-weighted strain energy + projected kinetic energy) drifts as little as the FE's,
+    and, like it, by O(h^2)."""
+    pb = block(viscosity=0.0, loads=False, activation=False)
+    s0 = pb.initial_state()
+    vel = np.zeros_like(s0.u)
+    vel[:, 1] = 1.0 * (pb.mesh.nodes[:, 0] / L) ** 2
+    s0.v[:pb.n_free] = vel[pb._free_mask]
+    T, newton = 0.02, NewtonSettings(rtol=1e-10)  # about two periods of the lowest mode
+    fe = {n: fe_run(pb, s0, n, T / n, 1.0, newton) for n in (10, 20)}
+    fe_energy = lambda s: pb.kinetic_energy(s) + pb.evaluate(s, dynamic=False, want_K=False)[2]["energy"]  # noqa: E731
+    d_fe = {n: energy_drift(run, fe_energy)[0] for n, run in fe.items()}
+    S = np.stack([s.u[pb._free_mask] for s in fe[20]], axis=1)
+    V, _ = pod(S, 1e-6)
+    full = ReducedProblem(pb, V, s0.u)
+    sampling, _ = ecsw.train(full, [full.reduce(s) for s in fe[20]], 1e-3)
+    hr = ReducedProblem(pb, V, s0.u, sampling)
+    assert len(sampling.elements) < len(pb.assembler.elements)
+    rom_energy = lambda s: hr.kinetic_energy(s) + hr.strain_energy(s)  # noqa: E731
+    d_rom = {}
+    for n in (10, 20):
+        run = rom_run(hr, hr.reduce(s0), n, T / n, 1.0, newton)
+        d_rom[n], E = energy_drift(run, rom_energy)
+    assert max(hr.strain_energy(s) for s in run) > 0.3 * E[0], "the vibration should exchange kinetic and strain energy"
+    assert d_rom[20] < 1e-2 and d_rom[20] < 3 * d_fe[20], (d_rom, d_fe)
+    assert 3.0 < d_rom[10] / d_rom[20] < 5.0, f"drift ratio h / (h/2): {d_rom[10] / d_rom[20]:.2f} (FE {d_fe[10] / d_fe[20]:.2f})"
+
+
+def test_reduced_model_file_round_trip_and_model_hash_check(tmp_path):
+    pb, fe = fe_trajectory()
+    model = train(pb, fe, fe[0], energy_tol=1e-6, ecsw_tol=1e-3,
+                  metadata={"model_hash": "abc123", "parameter_set": "test", "training": ["block, 20 steps"]})
+    path = tmp_path / "rom.npz"
+    model.save(path)
+    back = ReducedModel.load(path, model_hash="abc123")
+    assert back.metadata["parameter_set"] == "test" and back.metadata["modes"] == model.r
+    assert back.metadata["ecsw"]["element_residual"] <= 1e-3
+    a, b = model.problem_for(pb), back.problem_for(pb, "abc123")
+    s = a.reduce(fe[-1])
+    ra, Ka, _ = a.evaluate(s, 1e5, 300.0)
+    rb, Kb, _ = b.evaluate(s, 1e5, 300.0)
+    assert np.array_equal(ra, rb) and np.array_equal(Ka, Kb)
+    assert np.array_equal(back.rest_state().bodies[0].R, fe[0].bodies[0].R)
+    with pytest.raises(ModelMismatchError, match="eye-orbit rom train"):
+        ReducedModel.load(path, model_hash="fff000")
+    with pytest.raises(ValueError, match="not readable"):
+        ReducedModel.load(tmp_path / "missing.npz")
+
+
+def test_bad_input_is_refused():
+    pb = block()
+    with pytest.raises(ValueError, match="basis must be"):
+        ReducedProblem(pb, np.eye(3), np.zeros((pb.mesh.n_nodes, 3)))
+    with pytest.raises(ValueError, match="orthonormal"):
+        ReducedProblem(pb, 2.0 * np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
+    with pytest.raises(ValueError, match="non-negative"):
+        Sampling([0, 1], [1.0, -0.5])
