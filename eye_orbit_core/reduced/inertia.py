@@ -27,6 +27,11 @@ EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
 EPS[0, 2, 1] = EPS[2, 1, 0] = EPS[1, 0, 2] = -1.0
 
 
+def axial(Z):
+    """sum_bc e_abc Z[c, b], the contraction the moments of carried nodes need."""
+    return np.array([Z[2, 1] - Z[1, 2], Z[0, 2] - Z[2, 0], Z[1, 0] - Z[0, 1]])
+
+
 def node_mass_matrix(assembler, n_nodes):
     """Scalar consistent node mass (n, n) sparse: rho V / 20 (1 + delta_ab) per element pair."""
     t = assembler.tets
@@ -70,6 +75,7 @@ class ReducedInertia:
                 self.S1[i, j] = Xi.T @ (Mij @ np.ones(len(bj.nodes)))
                 self.S2[i, j] = Xj.T @ (Mij.T @ np.ones(len(bi.nodes)))
                 self.J[i, j] = Xi.T @ (Mij @ Xj)
+        self.D9 = [D.reshape(r, 9) for D in self.D]
 
     def arrays(self):
         """The projected mass as named arrays (what a ReducedModel file keeps)."""
@@ -83,6 +89,7 @@ class ReducedInertia:
         self.Mr, self.m, self.S1, self.S2, self.J = (np.asarray(arrays[k], float) for k in ("Mr", "m", "S1", "S2", "J"))
         self.r, self.nb = self.Mr.shape[0], self.m.shape[0]
         self.B, self.D = list(np.asarray(arrays["B"], float)), list(np.asarray(arrays["D"], float))
+        self.D9 = [D.reshape(self.r, 9) for D in self.D]
         return self
 
     @staticmethod
@@ -100,19 +107,19 @@ class ReducedInertia:
         r = self.r
         out[:r] += self.Mr @ qe
         for j, (E, RG, _) in enumerate(motions):
-            out[:r] += self.B[j] @ E + np.einsum("iam,am->i", self.D[j], RG)
+            out[:r] += self.B[j] @ E + self.D9[j] @ RG.ravel()
         for i in range(self.nb):
             d = r + 6 * i
             Ri = Rs[i]
-            Y = np.einsum("p,pdb->db", qe, self.D[i])  # sum_k (M_kf V qe)_k (x) X_k
+            Y = (qe @ self.D9[i]).reshape(3, 3)  # sum_k (M_kf V qe)_k (x) X_k
             out[d:d + 3] += self.B[i].T @ qe
-            out[d + 3:d + 6] += np.einsum("abc,cb->a", EPS, Ri.T @ Y)
+            out[d + 3:d + 6] += axial(Ri.T @ Y)
             moments[i] += Y
             for j, (E, RG, _) in enumerate(motions):
+                RGJ = RG @ self.J[i, j].T
                 out[d:d + 3] += self.m[i, j] * E + RG @ self.S2[i, j]
-                out[d + 3:d + 6] += np.cross(self.S1[i, j], Ri.T @ E) + np.einsum(
-                    "abc,cb->a", EPS, Ri.T @ RG @ self.J[i, j].T)
-                moments[i] += np.outer(E, self.S1[i, j]) + RG @ self.J[i, j].T
+                out[d + 3:d + 6] += hat(self.S1[i, j]) @ (Ri.T @ E) + axial(Ri.T @ RGJ)
+                moments[i] += np.outer(E, self.S1[i, j]) + RGJ
 
     def tangent(self, Rs, scale, K):
         """K += scale W^T T^T M T W (the FE's mass tangent, reduced)."""
@@ -140,7 +147,7 @@ class ReducedInertia:
         Vs[i]: centre velocity of body i; motions as in forces (uses R hat W)."""
         ke = 0.5 * qdot @ self.Mr @ qdot
         for j, (_, _, RW) in enumerate(motions):
-            ke += qdot @ (self.B[j] @ Vs[j] + np.einsum("iam,am->i", self.D[j], RW))
+            ke += qdot @ (self.B[j] @ Vs[j] + self.D9[j] @ RW.ravel())
         for i, (_, _, RWi) in enumerate(motions):
             for j, (_, _, RWj) in enumerate(motions):
                 ke += 0.5 * (self.m[i, j] * Vs[i] @ Vs[j] + Vs[i] @ RWj @ self.S2[i, j]

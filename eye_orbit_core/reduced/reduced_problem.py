@@ -136,6 +136,7 @@ class ReducedProblem:
         nb_of = self.problem.node_body[nodes]
         self.carried = [np.flatnonzero(nb_of == i) for i in range(self.nb)]
         self.carried_X = [self.problem.offsets[nodes[c]] for c in self.carried]
+        self.carried_hatX = [_hats(X) for X in self.carried_X]
         for i, c in enumerate(self.carried):
             d = self.body_dof0[i]
             self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
@@ -212,11 +213,10 @@ class ReducedProblem:
             if not len(c):
                 continue
             bs, d = state.bodies[i], self.body_dof0[i]
-            RX = X @ bs.R.T
-            u[c] = bs.c + RX - X
+            u[c] = bs.c + X @ (bs.R - np.eye(3)).T
             if dynamic:
-                v[c] = state.v[d:d + 3] + np.cross(state.v[d + 3:d + 6], X) @ bs.R.T
-            self.W[c, :, d + 3:d + 6] = -(_hats(RX) @ bs.R)
+                v[c] = state.v[d:d + 3] + X @ (bs.R @ hat(state.v[d + 3:d + 6])).T
+            self.W[c, :, d + 3:d + 6] = -(bs.R @ self.carried_hatX[i])  # dx = dc - R hat(X) dtheta
         return u, v
 
     def activation_at(self, t):
@@ -288,7 +288,7 @@ class ReducedProblem:
         J = b.inertia
         if dynamic:
             res[d:d + 3] += b.mass * (Vd + aM * V)
-            res[d + 3:d + 6] += J @ (Wd + aM * W) + np.cross(W, J @ W)
+            res[d + 3:d + 6] += J @ (Wd + aM * W) + hat(W) @ (J @ W)
         res[d:d + 3] -= b.mass * pb.gravity
         Rt = bs.R.T
         G = np.zeros((3, 3))
