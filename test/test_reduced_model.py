@@ -228,3 +228,42 @@ def test_bad_input_is_refused():
         ReducedProblem(pb, 2.0 * np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
     with pytest.raises(ValueError, match="non-negative"):
         Sampling([0, 1], [1.0, -0.5])
+
+
+def test_muscle_outputs_from_the_reduced_state():
+    """Section force from the straddling elements only equals the FE sum over the whole muscle
+    (EyeModel.muscle_forces' definition); the ECSW stretch mean follows the exact one."""
+    from eye_orbit_core.assembly import Assembler
+    from eye_orbit_core.reduced.outputs import SectionForce, StretchWeights, fibre_stretch, region_elements
+    pb, fe = fe_trajectory((6, 2, 2))
+    rp = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
+    distal = np.flatnonzero(pb.mesh.nodes[:, 0] > 0.3 * L)
+    muscle_el = region_elements(pb, "muscle")
+    section = SectionForce(rp, muscle_el, distal)
+    assert len(section.cut) < len(muscle_el) / 2
+    m_asm = Assembler(pb.mesh, {"muscle": pb.assembler.materials["muscle"]})
+    for s in fe[1::5]:
+        act = pb.activation_at(s.t)[muscle_el]
+        m_asm.activation[:] = act
+        u, v, _ = pb.node_fields(s, dynamic=True)
+        f, _, _ = m_asm.assemble(u, v, np.zeros_like(u), want_K=False)
+        exact = f[distal].sum(axis=0)
+        got = section(rp.reduce(s), act[0])
+        assert np.linalg.norm(got - exact) <= 1e-10 * np.linalg.norm(exact), (got, exact)
+    # stretch: trained on half the states, checked on all
+    S = np.stack([s.u[pb._free_mask] for s in fe], axis=1)
+    V, _ = pod(S, 1e-8)
+    red = ReducedProblem(pb, V, fe[0].u)
+    weights = StretchWeights.train(red, muscle_el, [red.reduce(s) for s in fe[::2]], tol=1e-4)
+    assert len(weights.elements) < len(muscle_el)
+    asm = pb.assembler
+    exact, got = [], []
+    for s in fe:
+        u, _, _ = pb.node_fields(s, dynamic=False)
+        lam = fibre_stretch(u, asm.tets[muscle_el], asm.dN[muscle_el], asm.fibre[muscle_el])
+        exact.append(np.sum(lam * asm.V0[muscle_el]) / asm.V0[muscle_el].sum())
+        got.append(weights(red.reduce(s)))
+    change = np.abs(np.array(exact) - 1.0).max()
+    assert change > 1e-3, "the muscle should stretch"
+    # the fit's tolerance is relative to the largest change; untrained states get 10x margin
+    assert np.abs(np.array(got) - exact).max() <= 1e-3 * change, (got, exact)

@@ -247,3 +247,48 @@ def _group_unit_force(g, u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W
         _project_force(fe, tets, e, W, gvec)
         for c in range(r.shape[0]):
             r[c] += gvec[c]
+
+
+@_njit
+def section_force(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cut, corner_g, g_ptr, g_el, gV,
+                  gcode, gparams, distal):
+    """Sum over the elements `cut` (those straddling a section) of their internal forces on the
+    nodes flagged `distal`: the force the rest of the body exerts across the section. Nodal
+    pressures come from the groups corner_g (cut, 4) of each element's corners, their J_g from
+    the patch elements g_el[g_ptr[g]:g_ptr[g+1]]."""
+    ng = gV.shape[0]
+    dU = np.zeros(ng)
+    F = np.empty((3, 3))
+    for g in range(ng):
+        s = 0.0
+        for t in range(g_ptr[g], g_ptr[g + 1]):
+            e = g_el[t]
+            _gradient_into(u, tets, e, dN[e], F)
+            for i in range(3):
+                F[i, i] += 1.0
+            s += 0.25 * V0[e] * det3(F)
+        dU[g] = volumetric(gcode[g], gparams[g], s / gV[g])[1]
+    pbar = np.zeros(V0.shape[0])
+    zero = np.zeros(V0.shape[0])
+    for t in range(cut.shape[0]):
+        if nodal_vol[cut[t]]:
+            pbar[cut[t]] = 0.25 * (dU[corner_g[t, 0]] + dU[corner_g[t, 1]] + dU[corner_g[t, 2]] + dU[corner_g[t, 3]])
+    S3 = np.empty((10, 3, 3))
+    S9 = np.empty((2, 9, 9))
+    Fd = np.empty((3, 3))
+    H = np.empty((3, 3))
+    P = np.empty((3, 3))
+    A = np.empty((9, 9))
+    D = np.empty((9, 12))
+    fe = np.empty((4, 3))
+    Ke = np.empty((16, 3, 3))
+    out = np.zeros(3)
+    for t in range(cut.shape[0]):
+        e = cut[t]
+        _element(e, u, v, u, tets, dN, V0, code, params, fibre, act, nodal_vol, pbar, eta, zero, 0.0, 0.0, False,
+                 fe, Ke, S3, S9, F, Fd, H, P, A, D)
+        for a in range(4):
+            if distal[tets[e, a]]:
+                for i in range(3):
+                    out[i] += fe[a, i]
+    return out

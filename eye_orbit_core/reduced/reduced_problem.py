@@ -61,6 +61,38 @@ class Sampling:
         return cls(np.arange(m), np.ones(m), np.arange(ng), np.ones(ng))
 
 
+class Lift:
+    """Node displacement and velocity of a few nodes from a reduced state: basis rows for the
+    tissue, the exact pose for nodes a body carries (markers, outputs, sampled units)."""
+
+    def __init__(self, problem, Vn, u_rest, nodes):
+        self.nodes = np.asarray(nodes, np.int64)
+        self.V = np.ascontiguousarray(Vn[self.nodes])
+        self.u0 = u_rest[self.nodes].copy()
+        of = problem.node_body[self.nodes]
+        self.carried = [np.flatnonzero(of == i) for i in range(len(problem.bodies))]
+        self.X = [problem.offsets[self.nodes[c]] for c in self.carried]
+        self.hatX = [_hats(X) for X in self.X]
+        self.r = Vn.shape[2]
+
+    def __call__(self, state, dynamic=True, W=None):
+        """(u, v) of the nodes (v = 0 unless dynamic); with W (nodes, 3, n_red), also set the
+        carried nodes' projection rows dx = dc - R hat(X) dtheta."""
+        r = self.r
+        u = self.u0 + self.V @ state.q
+        v = self.V @ state.v[:r] if dynamic else np.zeros_like(u)
+        for i, (c, X) in enumerate(zip(self.carried, self.X)):
+            if not len(c):
+                continue
+            bs, d = state.bodies[i], r + 6 * i
+            u[c] = bs.c + X @ (bs.R - np.eye(3)).T
+            if dynamic:
+                v[c] = state.v[d:d + 3] + X @ (bs.R @ hat(state.v[d + 3:d + 6])).T
+            if W is not None:
+                W[c, :, d + 3:d + 6] = -(bs.R @ self.hatX[i])
+        return u, v
+
+
 def basis_node_field(problem, V):
     """The basis as a node field (n, 3, r): rows of V at free components, zero elsewhere."""
     Vn = np.zeros((problem.mesh.n_nodes, 3, V.shape[1]))
@@ -94,7 +126,7 @@ class ReducedProblem:
         self.length_scale = problem.length_scale
         self.bodies = problem.bodies
         self.sampling = sampling or Sampling.full(problem)
-        Vn = basis_node_field(problem, V)
+        self.Vn = Vn = basis_node_field(problem, V)
         self.inertia = inertia if inertia is not None else ReducedInertia(problem, Vn)
         if self.inertia.Mr.shape != (self.r, self.r) or self.inertia.nb != self.nb:
             raise ValueError("the projected mass does not belong to this basis and these bodies")
@@ -131,12 +163,8 @@ class ReducedProblem:
         # projection rows: basis rows for free components, body columns for carried nodes
         self.W = np.zeros((len(nodes), 3, self.n_dofs))
         self.W[:, :, :self.r] = Vn[nodes]
-        self.Vloc = np.ascontiguousarray(Vn[nodes])
-        self.u0_loc = self.u_rest[nodes].copy()
-        nb_of = self.problem.node_body[nodes]
-        self.carried = [np.flatnonzero(nb_of == i) for i in range(self.nb)]
-        self.carried_X = [self.problem.offsets[nodes[c]] for c in self.carried]
-        self.carried_hatX = [_hats(X) for X in self.carried_X]
+        self.lift_local = Lift(self.problem, Vn, self.u_rest, nodes)
+        self.carried, self.carried_X = self.lift_local.carried, self.lift_local.X
         for i, c in enumerate(self.carried):
             d = self.body_dof0[i]
             self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
@@ -206,18 +234,7 @@ class ReducedProblem:
     # ---------------------------------------------------------------- residual
     def _local_fields(self, state, dynamic):
         """Local node displacement and velocity (n_local, 3); sets the carried rows of W."""
-        r = self.r
-        u = self.u0_loc + self.Vloc @ state.q
-        v = self.Vloc @ state.v[:r] if dynamic else np.zeros_like(u)
-        for i, (c, X) in enumerate(zip(self.carried, self.carried_X)):
-            if not len(c):
-                continue
-            bs, d = state.bodies[i], self.body_dof0[i]
-            u[c] = bs.c + X @ (bs.R - np.eye(3)).T
-            if dynamic:
-                v[c] = state.v[d:d + 3] + X @ (bs.R @ hat(state.v[d + 3:d + 6])).T
-            self.W[c, :, d + 3:d + 6] = -(bs.R @ self.carried_hatX[i])  # dx = dc - R hat(X) dtheta
-        return u, v
+        return self.lift_local(state, dynamic, self.W)
 
     def activation_at(self, t):
         act = np.zeros(len(self.local_elements))
