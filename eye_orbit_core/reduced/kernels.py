@@ -142,71 +142,80 @@ def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
 
 
 @_njit
-def _group_unit(g, u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, want_K, fnode, w, r, K, gr,
-                gvec, F, H, P, A, D, fe, Ke, Y):
-    """One nodal-volume group: energy gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over the group's
-    elements. Adds w x (projected force, tangent) into r, K (K may be skipped: want_K False) and
-    w x node forces into fnode; gr receives the projected volume gradient W^T dJ_g V_g/dx.
-    Returns gV U(J_g)."""
+def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, pel, r, K, fnode):
+    """Weighted nodal-volume units sel (indices into the local groups): group g has energy
+    gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over its elements inc_el[inc_ptr[g]:inc_ptr[g+1]].
+    Each element of the groups (pel, the unique ones) is evaluated once: its volume, its
+    volume gradient and that gradient projected; the groups then only combine them. r, K and
+    fnode as in element_family; returns sum w_g gV U(J_g)."""
     nr = W.shape[2]
-    s = 0.0
-    for t in range(inc_ptr[g], inc_ptr[g + 1]):
-        e = inc_el[t]
-        _gradient_into(u, tets, e, dN[e], F)
-        for i in range(3):
-            F[i, i] += 1.0
-        s += 0.25 * V0[e] * det3(F)
-    U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
-    gr[:] = 0.0
-    for t in range(inc_ptr[g], inc_ptr[g + 1]):
-        e = inc_el[t]
+    ne = V0.shape[0]
+    vol = np.zeros(ne)
+    hv = np.zeros((ne, 4, 3))
+    p = np.zeros((ne, nr))
+    coef = np.zeros(ne)
+    F = np.empty((3, 3))
+    H = np.empty((3, 3))
+    for t in range(pel.shape[0]):
+        e = pel[t]
         G = dN[e]
         _gradient_into(u, tets, e, G, F)
         for i in range(3):
             F[i, i] += 1.0
         cofactor_into(F, H)
-        P[:, :] = 0.0
-        if want_K:
-            A[:, :] = 0.0
-        add_pressure(1.0, 0.0, F, H, want_K, P, A)  # d det F / dF = H, d2 det F = cross hessian
-        _blocks_from_stress(P, A, G, 0.25 * V0[e], want_K, fe, Ke, D)
-        _project_force(fe, tets, e, W, gvec)
-        for c in range(nr):
-            gr[c] += gvec[c]
+        q = 0.25 * V0[e]
+        vol[e] = q * det3(F)
         for a in range(4):
             for i in range(3):
-                fnode[tets[e, a], i] += w * dU * fe[a, i]
-        if want_K:
-            _add_projected_tangent(Ke, tets, e, W, w * dU, K, Y)
-    for c in range(nr):
-        r[c] += w * dU * gr[c]
-    if want_K:
-        c2 = w * d2U / gV[g]
-        for c in range(nr):
-            for d in range(nr):
-                K[c, d] += c2 * gr[c] * gr[d]
-    return gV[g] * U
-
-
-@_njit
-def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, r, K, fnode):
-    """Weighted nodal-volume units sel (indices into the local groups): r, K, fnode as in
-    element_family. Returns sum w_g gV U(J_g)."""
-    nr = W.shape[2]
-    F = np.empty((3, 3))
-    H = np.empty((3, 3))
-    P = np.empty((3, 3))
-    A = np.empty((9, 9))
-    D = np.empty((9, 12))
-    fe = np.empty((4, 3))
-    Ke = np.empty((16, 3, 3))
-    Y = np.empty((12, nr))
+                hv[e, a, i] = q * (H[i, 0] * G[a, 0] + H[i, 1] * G[a, 1] + H[i, 2] * G[a, 2])
+        _project_force(hv[e], tets, e, W, p[e])
     gr = np.empty(nr)
-    gvec = np.empty(nr)
     energy = 0.0
     for t in range(sel.shape[0]):
-        energy += w[t] * _group_unit(sel[t], u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, want_K,
-                                     fnode, w[t], r, K, gr, gvec, F, H, P, A, D, fe, Ke, Y)
+        g = sel[t]
+        s = 0.0
+        for k in range(inc_ptr[g], inc_ptr[g + 1]):
+            s += vol[inc_el[k]]
+        U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
+        energy += w[t] * gV[g] * U
+        c = w[t] * dU
+        gr[:] = 0.0
+        for k in range(inc_ptr[g], inc_ptr[g + 1]):
+            e = inc_el[k]
+            coef[e] += c
+            for i in range(nr):
+                gr[i] += p[e, i]
+            for a in range(4):
+                for i in range(3):
+                    fnode[tets[e, a], i] += c * hv[e, a, i]
+        for i in range(nr):
+            r[i] += c * gr[i]
+        if want_K:
+            c2 = w[t] * d2U / gV[g]
+            for i in range(nr):
+                for j in range(nr):
+                    K[i, j] += c2 * gr[i] * gr[j]
+    if want_K:
+        # U' times the Hessian of each element's volume, with the summed coefficient of its groups
+        P = np.empty((3, 3))
+        A = np.empty((9, 9))
+        D = np.empty((9, 12))
+        fe = np.empty((4, 3))
+        Ke = np.empty((16, 3, 3))
+        Y = np.empty((12, nr))
+        for t in range(pel.shape[0]):
+            e = pel[t]
+            if coef[e] == 0.0:
+                continue
+            _gradient_into(u, tets, e, dN[e], F)
+            for i in range(3):
+                F[i, i] += 1.0
+            cofactor_into(F, H)
+            P[:, :] = 0.0
+            A[:, :] = 0.0
+            add_pressure(1.0, 0.0, F, H, True, P, A)  # d det F / dF = H, d2 det F = cross hessian
+            _blocks_from_stress(P, A, dN[e], 0.25 * V0[e], True, fe, Ke, D)
+            _add_projected_tangent(Ke, tets, e, W, coef[e], K, Y)
     return energy
 
 

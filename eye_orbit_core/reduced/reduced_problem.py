@@ -68,6 +68,7 @@ class Lift:
     def __init__(self, problem, Vn, u_rest, nodes):
         self.nodes = np.asarray(nodes, np.int64)
         self.V = np.ascontiguousarray(Vn[self.nodes])
+        self.V2 = self.V.reshape(-1, Vn.shape[2])  # one 2-D product per call, not a batch of 3x r ones
         self.u0 = u_rest[self.nodes].copy()
         of = problem.node_body[self.nodes]
         self.carried = [np.flatnonzero(of == i) for i in range(len(problem.bodies))]
@@ -79,13 +80,13 @@ class Lift:
         """(u, v) of the nodes (v = 0 unless dynamic); with W (nodes, 3, n_red), also set the
         carried nodes' projection rows dx = dc - R hat(X) dtheta."""
         r = self.r
-        u = self.u0 + self.V @ state.q
-        v = self.V @ state.v[:r] if dynamic else np.zeros_like(u)
+        u = self.u0 + (self.V2 @ state.q).reshape(-1, 3)
+        v = (self.V2 @ state.v[:r]).reshape(-1, 3) if dynamic else np.zeros_like(u)
         for i, (c, X) in enumerate(zip(self.carried, self.X)):
             if not len(c):
                 continue
             bs, d = state.bodies[i], r + 6 * i
-            u[c] = bs.c + X @ (bs.R - np.eye(3)).T
+            u[c] = bs.c + X @ (bs.R - _I3).T
             if dynamic:
                 v[c] = state.v[d:d + 3] + X @ (bs.R @ hat(state.v[d + 3:d + 6])).T
             if W is not None:
@@ -158,6 +159,7 @@ class ReducedProblem:
         self.gV = asm.gV[s.groups].copy() if len(s.groups) else np.zeros(0)
         self.gcode = asm.gcode[s.groups].copy() if len(s.groups) else np.zeros(0, np.int64)
         self.gparams = asm.gparams[s.groups].copy() if len(s.groups) else np.zeros((0, self.params.shape[1]))
+        self.g_pel = np.unique(self.g_el)  # the local elements the groups read
         self.g_sel = np.arange(len(s.groups), dtype=np.int64)
         self.g_w = s.group_weights.copy()
         # projection rows: basis rows for free components, body columns for carried nodes
@@ -259,7 +261,8 @@ class ReducedProblem:
                                         res, K, fnode)
         if len(self.g_sel):
             energy += kernels.group_family(u, self.tets, self.dN, self.V0, self.g_ptr, self.g_el, self.gV, self.gcode,
-                                           self.gparams, want_K, self.g_sel, self.g_w, self.W, res, K, fnode)
+                                           self.gparams, want_K, self.g_sel, self.g_w, self.W, self.g_pel, res, K,
+                                           fnode)
         moments = [fnode[c].T @ X for c, X in zip(self.carried, self.carried_X)]
         Rs = [bs.R for bs in state.bodies]
         if dynamic:
@@ -350,6 +353,9 @@ class ReducedProblem:
     def strain_energy(self, state):
         """The (weighted) stored energy of the tissue."""
         return self.evaluate(state, dynamic=False, want_K=False)[2]["energy"]
+
+
+_I3 = np.eye(3)
 
 
 def _hats(x):
