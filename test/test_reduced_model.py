@@ -267,3 +267,22 @@ def test_muscle_outputs_from_the_reduced_state():
     assert change > 1e-3, "the muscle should stretch"
     # the fit's tolerance is relative to the largest change; untrained states get 10x margin
     assert np.abs(np.array(got) - exact).max() <= 1e-3 * change, (got, exact)
+
+
+def test_dense_solver_factors_definite_shifts_or_falls_back_on_indefinite(rng):
+    from eye_orbit_core.reduced import DenseSymmetricSolver
+    Q, _ = np.linalg.qr(rng.standard_normal((8, 8)))
+    b = rng.standard_normal(8)
+    spd = Q @ np.diag(np.linspace(1.0, 10.0, 8)) @ Q.T
+    indefinite = Q @ np.diag(np.r_[-0.5, np.linspace(1.0, 10.0, 7)]) @ Q.T
+    s = DenseSymmetricSolver()
+    assert np.allclose(spd @ s.solve(spd, b, "t"), b) and s.has_factor("t") and not s.has_factor("other")
+    assert np.allclose(s.resolve(b), s.solve(spd, b, "t"))
+    exact = DenseSymmetricSolver(shift_indefinite=False)
+    assert np.allclose(indefinite @ exact.solve(indefinite, b), b) and exact.fallbacks == 1
+    shifted = DenseSymmetricSolver(shift_indefinite=True)
+    x = shifted.solve(indefinite, b)
+    assert shifted.shifted == 1 and not np.allclose(indefinite @ x, b)
+    s_used = next(lv for lv in (1e-3, 1e-2, 1e-1, 1.0)
+                  if np.all(np.linalg.eigvalsh(indefinite + lv * np.diag(np.abs(np.diag(indefinite)))) > 0))
+    assert np.allclose((indefinite + s_used * np.diag(np.abs(np.diag(indefinite)))) @ x, b)
