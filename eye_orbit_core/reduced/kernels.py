@@ -35,26 +35,17 @@ def _project_force(fe, tets, e, W, g):
 
 
 @_njit
-def _add_projected_tangent(Ke, tets, e, W, w, K, Y):
-    """K += w W_e^T Ke W_e for the (16, 3, 3) blocks Ke of local element e; Y (12, n_red) scratch."""
-    nr = W.shape[2]
-    for a in range(4):
-        for i in range(3):
-            for c in range(nr):
-                s = 0.0
-                for b in range(4):
-                    nb_ = tets[e, b]
-                    s += (Ke[4 * a + b, i, 0] * W[nb_, 0, c] + Ke[4 * a + b, i, 1] * W[nb_, 1, c]
-                          + Ke[4 * a + b, i, 2] * W[nb_, 2, c])
-                Y[3 * a + i, c] = s
+def _stage_tangent(Ke, tets, e, W, w, Kb, Wb):
+    """Stage w Ke (as a 12x12 matrix) and W_e (12, n_red) of local element e, for the one
+    matrix product that projects all staged tangents (ReducedProblem._project_tangents)."""
     for a in range(4):
         n = tets[e, a]
         for i in range(3):
-            for c1 in range(nr):
-                wv = w * W[n, i, c1]
-                if wv != 0.0:
-                    for c2 in range(nr):
-                        K[c1, c2] += wv * Y[3 * a + i, c2]
+            for c in range(W.shape[2]):
+                Wb[3 * a + i, c] = W[n, i, c]
+            for b in range(4):
+                for k in range(3):
+                    Kb[3 * a + i, 3 * b + k] = w * Ke[4 * a + b, i, k]
 
 
 @_njit
@@ -88,9 +79,10 @@ def _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
 
 @_njit
 def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, sel, w, W,
-                   r, K, fnode):
-    """Weighted element units: r += sum w_e W_e^T f_e, K += sum w_e W_e^T K_e W_e, fnode (local
-    node forces, weighted) += w_e f_e. Returns sum w_e W_e (the stored element energy)."""
+                   r, KB, WB, fnode):
+    """Weighted element units: r += sum w_e W_e^T f_e, fnode (local node forces, weighted) +=
+    w_e f_e; with want_K, stages w_e K_e and W_e in KB[t], WB[t] (sum_t WB[t]^T KB[t] WB[t] is
+    the projected tangent). Returns sum w_e W_e (the stored element energy)."""
     nr = W.shape[2]
     S3 = np.empty((10, 3, 3))
     S9 = np.empty((2, 9, 9))
@@ -103,7 +95,6 @@ def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
     fe = np.empty((4, 3))
     Ke = np.empty((16, 3, 3))
     g = np.empty(nr)
-    Y = np.empty((12, nr))
     zero = np.zeros(V0.shape[0])
     energy = 0.0
     for t in range(sel.shape[0]):
@@ -117,7 +108,7 @@ def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
             for i in range(3):
                 fnode[tets[e, a], i] += w[t] * fe[a, i]
         if want_K:
-            _add_projected_tangent(Ke, tets, e, W, w[t], K, Y)
+            _stage_tangent(Ke, tets, e, W, w[t], KB[t], WB[t])
     return energy
 
 
@@ -142,12 +133,14 @@ def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
 
 
 @_njit
-def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, pel, r, K, fnode):
+def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, pel, r, K, KB, WB,
+                 fnode):
     """Weighted nodal-volume units sel (indices into the local groups): group g has energy
     gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over its elements inc_el[inc_ptr[g]:inc_ptr[g+1]].
     Each element of the groups (pel, the unique ones) is evaluated once: its volume, its
     volume gradient and that gradient projected; the groups then only combine them. r, K and
-    fnode as in element_family; returns sum w_g gV U(J_g)."""
+    fnode as in element_family; the rank-one terms go to K, the volume Hessians are staged in
+    KB[t], WB[t] for pel[t]. Returns sum w_g gV U(J_g)."""
     nr = W.shape[2]
     ne = V0.shape[0]
     vol = np.zeros(ne)
@@ -202,10 +195,10 @@ def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, s
         D = np.empty((9, 12))
         fe = np.empty((4, 3))
         Ke = np.empty((16, 3, 3))
-        Y = np.empty((12, nr))
         for t in range(pel.shape[0]):
             e = pel[t]
             if coef[e] == 0.0:
+                KB[t, :, :] = 0.0
                 continue
             _gradient_into(u, tets, e, dN[e], F)
             for i in range(3):
@@ -215,7 +208,7 @@ def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, s
             A[:, :] = 0.0
             add_pressure(1.0, 0.0, F, H, True, P, A)  # d det F / dF = H, d2 det F = cross hessian
             _blocks_from_stress(P, A, dN[e], 0.25 * V0[e], True, fe, Ke, D)
-            _add_projected_tangent(Ke, tets, e, W, coef[e], K, Y)
+            _stage_tangent(Ke, tets, e, W, coef[e], KB[t], WB[t])
     return energy
 
 

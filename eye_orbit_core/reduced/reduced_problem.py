@@ -160,6 +160,10 @@ class ReducedProblem:
         self.gcode = asm.gcode[s.groups].copy() if len(s.groups) else np.zeros(0, np.int64)
         self.gparams = asm.gparams[s.groups].copy() if len(s.groups) else np.zeros((0, self.params.shape[1]))
         self.g_pel = np.unique(self.g_el)  # the local elements the groups read
+        # staged element tangents and projection rows, projected by one matrix product
+        n_st = len(self.el_sel) + len(self.g_pel)
+        self._KB, self._WB = np.zeros((n_st, 12, 12)), np.zeros((n_st, 12, self.n_dofs))
+        self._YB = np.zeros_like(self._WB)
         self.g_sel = np.arange(len(s.groups), dtype=np.int64)
         self.g_w = s.group_weights.copy()
         # projection rows: basis rows for free components, body columns for carried nodes
@@ -256,13 +260,17 @@ class ReducedProblem:
         K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else np.zeros((0, 0))
         fnode = np.zeros((len(self.local_nodes), 3))
         act = self.activation_at(state.t)
+        ne = len(self.el_sel)
         energy = kernels.element_family(u, v, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
                                         self.nodal_vol, self.eta, float(cV), want_K, self.el_sel, self.el_w, self.W,
-                                        res, K, fnode)
+                                        res, self._KB[:ne], self._WB[:ne], fnode)
         if len(self.g_sel):
             energy += kernels.group_family(u, self.tets, self.dN, self.V0, self.g_ptr, self.g_el, self.gV, self.gcode,
                                            self.gparams, want_K, self.g_sel, self.g_w, self.W, self.g_pel, res, K,
-                                           fnode)
+                                           self._KB[ne:], self._WB[ne:], fnode)
+        if want_K:  # K += sum_e W_e^T (w K_e) W_e as one product: 12 (r + 6)^2 flops per element in BLAS
+            np.matmul(self._KB, self._WB, out=self._YB)
+            K += self._WB.reshape(-1, self.n_dofs).T @ self._YB.reshape(-1, self.n_dofs)
         moments = [fnode[c].T @ X for c, X in zip(self.carried, self.carried_X)]
         Rs = [bs.R for bs in state.bodies]
         if dynamic:
