@@ -201,7 +201,7 @@ def test_without_damping_the_reduced_energy_is_conserved_like_the_fe():
 
 def test_reduced_model_file_round_trip_and_model_hash_check(tmp_path):
     pb, fe = fe_trajectory()
-    model = train(pb, fe, fe[0], energy_tol=1e-6, ecsw_tol=1e-3,
+    model = train(pb, fe, fe[0], energy_tol=1e-6, ecsw_tol=1e-3, stretch_regions=("muscle",),
                   metadata={"model_hash": "abc123", "parameter_set": "test", "training": ["block, 20 steps"]})
     path = tmp_path / "rom.npz"
     model.save(path)
@@ -214,6 +214,9 @@ def test_reduced_model_file_round_trip_and_model_hash_check(tmp_path):
     rb, Kb, _ = b.evaluate(s, 1e5, 300.0)
     assert np.array_equal(ra, rb) and np.array_equal(Ka, Kb)
     assert np.array_equal(back.rest_state().bodies[0].R, fe[0].bodies[0].R)
+    assert back.stretch_for(b, "muscle")(s) == model.stretch_for(a, "muscle")(s) != 1.0
+    with pytest.raises(KeyError, match="no stretch weights for 'fat'"):
+        back.stretch_for(b, "fat")
     with pytest.raises(ModelMismatchError, match="eye-orbit rom train"):
         ReducedModel.load(path, model_hash="fff000")
     with pytest.raises(ValueError, match="not readable"):

@@ -1,5 +1,5 @@
 """A trained reduced model in one .npz file: basis, expansion point, rest state, sampled units
-and weights, projected mass, and metadata (the FE model hash it was trained for, the
+and weights, projected mass, the stretch weights of its muscles' path lengths, and metadata (the FE model hash it was trained for, the
 parameter set, the training commands and fit residuals). Loading it checks the hash: a
 reduced model is only valid for the FE model it was trained from."""
 import json
@@ -9,6 +9,7 @@ import numpy as np
 
 from ..problem import BodyState
 from .inertia import ReducedInertia
+from .outputs import StretchWeights
 from .reduced_problem import ReducedProblem, ReducedState, Sampling
 
 FORMAT = 1
@@ -26,6 +27,7 @@ class ReducedModel:
     sampling: Sampling
     inertia: dict                 # ReducedInertia.arrays()
     metadata: dict = field(default_factory=dict)  # model_hash, parameter_set, training, fits
+    stretch: dict = field(default_factory=dict)   # region -> (elements, weights) of its fibre-stretch mean
 
     @property
     def r(self):
@@ -35,6 +37,12 @@ class ReducedModel:
         """The ReducedProblem of this model on its FE problem (checked against model_hash)."""
         self.check(model_hash)
         return ReducedProblem(problem, self.V, self.u_rest, self.sampling, ReducedInertia.from_arrays(self.inertia))
+
+    def stretch_for(self, rp, region):
+        """The trained StretchWeights of a region (a muscle's path length / reference length)."""
+        if region not in self.stretch:
+            raise KeyError(f"no stretch weights for {region!r} in this reduced model (has {sorted(self.stretch)})")
+        return StretchWeights(rp, *self.stretch[region])
 
     def rest_state(self, t=0.0):
         """The resting state in reduced coordinates (q = 0 at u_rest, no motion)."""
@@ -55,7 +63,10 @@ class ReducedModel:
                   "rest_R": np.array([b.R for b in self.rest_bodies]).reshape(-1, 3, 3),
                   "elements": self.sampling.elements, "element_weights": self.sampling.element_weights,
                   "groups": self.sampling.groups, "group_weights": self.sampling.group_weights,
-                  "metadata": np.array(json.dumps({"format": FORMAT, **self.metadata}, default=str))}
+                  "metadata": np.array(json.dumps({"format": FORMAT, **self.metadata, "stretch": sorted(self.stretch)},
+                                                  default=str))}
+        for region, (el, w) in self.stretch.items():
+            arrays[f"stretch_elements/{region}"], arrays[f"stretch_weights/{region}"] = el, w
         arrays.update({f"mass_{k}": np.asarray(v) for k, v in self.inertia.items()})
         np.savez_compressed(path, **arrays)
 
@@ -73,9 +84,10 @@ class ReducedModel:
                     raise ValueError(f"reduced model {path}: format {meta.get('format')}, this code reads {FORMAT}; "
                                      "train it again with `eye-orbit rom train`")
                 bodies = [BodyState(c.copy(), R.copy()) for c, R in zip(d["rest_c"], d["rest_R"])]
+                stretch = {k: (d[f"stretch_elements/{k}"], d[f"stretch_weights/{k}"]) for k in meta.pop("stretch", [])}
                 model = cls(d["V"], d["u_rest"], bodies,
                             Sampling(d["elements"], d["element_weights"], d["groups"], d["group_weights"]),
-                            {k: d[f"mass_{k}"] for k in ReducedInertia.ARRAYS}, meta)
+                            {k: d[f"mass_{k}"] for k in ReducedInertia.ARRAYS}, meta, stretch)
             except KeyError as e:
                 raise ValueError(f"reduced model {path}: missing {e}; train it again with `eye-orbit rom train`") from None
         model.check(model_hash)

@@ -1,21 +1,23 @@
 """Training a reduced model from FE states: POD of their tissue displacements, ECSW weights
-from their projections, the mass projected once."""
+from their projections (forces, and the muscles' stretch means), the mass projected once."""
 from dataclasses import asdict
 
 import numpy as np
 
 from . import ecsw
 from .basis import pod
+from .outputs import StretchWeights, region_elements
 from .reduced_model import ReducedModel
 from .reduced_problem import ReducedProblem
 
 
 def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3, ecsw_every=1, metadata=None,
-          progress=None):
+          stretch_regions=(), stretch_tol=1e-4, progress=None):
     """A ReducedModel from FE states (e.g. every step of a few trajectories).
 
     rest: the FE State the tissue is expanded about (it must meet the prescribed values);
-    ecsw_every: use every k-th state for the weights (the basis uses all).
+    ecsw_every: use every k-th state for the weights (the basis uses all);
+    stretch_regions: regions (muscles) whose fibre-stretch mean gets ECSW weights too.
     """
     problem.finalize()
     states = list(states)
@@ -32,5 +34,11 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     meta.update({"n_states": len(states), "energy_tol": energy_tol, "modes": V.shape[1],
                  "energy_discarded": energy_left, "ecsw_tol": ecsw_tol, "ecsw_states": len(snaps),
                  "ecsw": asdict(report)})
-    model = ReducedModel(V, rest.u.copy(), [b.copy() for b in rest.bodies], sampling, full.inertia.arrays(), meta)
+    stretch = {}
+    for region in stretch_regions:
+        sw = StretchWeights.train(full, region_elements(problem, region), snaps, stretch_tol)
+        stretch[region] = (sw.elements, sw.weights)
+    meta["stretch_tol"] = stretch_tol
+    model = ReducedModel(V, rest.u.copy(), [b.copy() for b in rest.bodies], sampling, full.inertia.arrays(), meta,
+                         stretch)
     return model
