@@ -196,7 +196,8 @@ def test_without_damping_the_reduced_energy_is_conserved_like_the_fe():
         d_rom[n], E = energy_drift(run, rom_energy)
     assert max(hr.strain_energy(s) for s in run) > 0.3 * E[0], "the vibration should exchange kinetic and strain energy"
     assert d_rom[20] < 1e-2 and d_rom[20] < 3 * d_fe[20], (d_rom, d_fe)
-    assert 3.0 < d_rom[10] / d_rom[20] < 5.0, f"drift ratio h / (h/2): {d_rom[10] / d_rom[20]:.2f} (FE {d_fe[10] / d_fe[20]:.2f})"
+    assert 3.0 < d_rom[10] / d_rom[20] < 5.0, \
+        f"drift ratio h / (h/2): {d_rom[10] / d_rom[20]:.2f} (FE {d_fe[10] / d_fe[20]:.2f})"
 
 
 def test_reduced_model_file_round_trip_and_model_hash_check(tmp_path):

@@ -1,7 +1,8 @@
 """A trained reduced model in one .npz file: basis, expansion point, rest state, sampled units
-and weights, projected mass, the stretch weights of its muscles' path lengths, and metadata (the FE model hash it was trained for, the
-parameter set, the training commands and fit residuals). Loading it checks the hash: a
-reduced model is only valid for the FE model it was trained from."""
+and weights, projected mass, the stretch weights of its muscles' path lengths, and metadata
+(the FE model hash it was trained for, the parameter set, the training commands and fit
+residuals). Loading it checks the hash: a reduced model is only valid for the FE model it was
+trained from."""
 import json
 from dataclasses import dataclass, field
 
@@ -89,6 +90,7 @@ class ReducedModel:
                             Sampling(d["elements"], d["element_weights"], d["groups"], d["group_weights"]),
                             {k: d[f"mass_{k}"] for k in ReducedInertia.ARRAYS}, meta, stretch)
             except KeyError as e:
-                raise ValueError(f"reduced model {path}: missing {e}; train it again with `eye-orbit rom train`") from None
+                raise ValueError(f"reduced model {path}: missing {e}; "
+                                 "train it again with `eye-orbit rom train`") from None
         model.check(model_hash)
         return model
