@@ -1,0 +1,296 @@
+"""Numba kernels of the reduced model: element and nodal-volume forces and tangents projected
+onto the reduced unknowns, over a sampled set only.
+
+A local mesh holds the sampled units' nodes; W[n] (n_local, 3, n_red) is the projection of
+node n: rows of the POD basis for free components, zero for fixed ones, [I, -R hat(X)] in the
+body's six columns for nodes a rigid body carries. A unit's projected force is W_e^T f_e and
+its projected tangent W_e^T K_e W_e, so nothing of mesh size is touched per call.
+
+The element family reuses the FE's element kernel (``assembly_kernels._element``) with zero
+density (the mass is projected exactly, once, in ``inertia``) and zero nodal pressure: the
+averaged-nodal-volume term is its own family of units, one per node group, whose energy
+V_g U(J_g) is local to the group's patch of elements.
+"""
+import numba as nb
+import numpy as np
+
+from ..assembly_kernels import _element, _gradient_into
+from ..material_kernels import add_pressure, volumetric
+from ..tensor import cofactor_into, det3
+
+_njit = nb.njit(cache=True, error_model="numpy")
+
+
+@_njit
+def _project_force(fe, tets, e, W, g):
+    """g = W_e^T fe for the (4, 3) force fe of local element e."""
+    g[:] = 0.0
+    for a in range(4):
+        n = tets[e, a]
+        for i in range(3):
+            f = fe[a, i]
+            if f != 0.0:
+                for c in range(W.shape[2]):
+                    g[c] += W[n, i, c] * f
+
+
+@_njit
+def _stage_tangent(Ke, tets, e, W, w, Kb, Wb):
+    """Stage w Ke (as a 12x12 matrix) and W_e (12, n_red) of local element e, for the one
+    matrix product that projects all staged tangents (ReducedProblem._project_tangents)."""
+    for a in range(4):
+        n = tets[e, a]
+        for i in range(3):
+            for c in range(W.shape[2]):
+                Wb[3 * a + i, c] = W[n, i, c]
+            for b in range(4):
+                for k in range(3):
+                    Kb[3 * a + i, 3 * b + k] = w * Ke[4 * a + b, i, k]
+
+
+@_njit
+def _blocks_from_stress(P, A, G, V, want_K, fe, Ke, D):
+    """Node forces fe_a = V P G_a and blocks K_ab = V G_a . A . G_b of one element."""
+    for a in range(4):
+        for i in range(3):
+            fe[a, i] = V * (P[i, 0] * G[a, 0] + P[i, 1] * G[a, 1] + P[i, 2] * G[a, 2])
+    if want_K:
+        for r in range(9):
+            for b in range(4):
+                for k in range(3):
+                    D[r, 3 * b + k] = A[r, 3 * k] * G[b, 0] + A[r, 3 * k + 1] * G[b, 1] + A[r, 3 * k + 2] * G[b, 2]
+        for a in range(4):
+            for b in range(4):
+                for i in range(3):
+                    for k in range(3):
+                        c = 3 * b + k
+                        Ke[4 * a + b, i, k] = V * (G[a, 0] * D[3 * i, c] + G[a, 1] * D[3 * i + 1, c]
+                                                   + G[a, 2] * D[3 * i + 2, c])
+
+
+@_njit
+def _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, zero,
+                  fe, Ke, S3, S9, F, Fd, H, P, A, D):
+    """Force and blocks of the element part of sampled element sel[t] (no mass, no nodal
+    pressure); returns its energy."""
+    return _element(sel[t], u, v, u, tets, dN, V0, code, params, fibre, act, nodal_vol, zero, eta, zero,
+                    0.0, cV, want_K, fe, Ke, S3, S9, F, Fd, H, P, A, D)
+
+
+@_njit
+def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, sel, w, W,
+                   r, KB, WB, fnode):
+    """Weighted element units: r += sum w_e W_e^T f_e, fnode (local node forces, weighted) +=
+    w_e f_e; with want_K, stages w_e K_e and W_e in KB[t], WB[t] (sum_t WB[t]^T KB[t] WB[t] is
+    the projected tangent). Returns sum w_e W_e (the stored element energy)."""
+    nr = W.shape[2]
+    S3 = np.empty((10, 3, 3))
+    S9 = np.empty((2, 9, 9))
+    F = np.empty((3, 3))
+    Fd = np.empty((3, 3))
+    H = np.empty((3, 3))
+    P = np.empty((3, 3))
+    A = np.empty((9, 9))
+    D = np.empty((9, 12))
+    fe = np.empty((4, 3))
+    Ke = np.empty((16, 3, 3))
+    g = np.empty(nr)
+    zero = np.zeros(V0.shape[0])
+    energy = 0.0
+    for t in range(sel.shape[0]):
+        e = sel[t]
+        energy += w[t] * _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
+                                       cV, want_K, zero, fe, Ke, S3, S9, F, Fd, H, P, A, D)
+        _project_force(fe, tets, e, W, g)
+        for c in range(nr):
+            r[c] += w[t] * g[c]
+        for a in range(4):
+            for i in range(3):
+                fnode[tets[e, a], i] += w[t] * fe[a, i]
+        if want_K:
+            _stage_tangent(Ke, tets, e, W, w[t], KB[t], WB[t])
+    return energy
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, sel, W, out):
+    """out[t] = W_e^T f_e for each element unit sel[t] (ECSW training)."""
+    zero = np.zeros(V0.shape[0])
+    for t in nb.prange(sel.shape[0]):
+        S3 = np.empty((10, 3, 3))
+        S9 = np.empty((2, 9, 9))
+        F = np.empty((3, 3))
+        Fd = np.empty((3, 3))
+        H = np.empty((3, 3))
+        P = np.empty((3, 3))
+        A = np.empty((9, 9))
+        D = np.empty((9, 12))
+        fe = np.empty((4, 3))
+        Ke = np.empty((16, 3, 3))
+        _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, 0.0, False, zero,
+                      fe, Ke, S3, S9, F, Fd, H, P, A, D)
+        _project_force(fe, tets, sel[t], W, out[t])
+
+
+@_njit
+def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, pel, r, K, KB, WB,
+                 fnode):
+    """Weighted nodal-volume units sel (indices into the local groups): group g has energy
+    gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over its elements inc_el[inc_ptr[g]:inc_ptr[g+1]].
+    Each element of the groups (pel, the unique ones) is evaluated once: its volume, its
+    volume gradient and that gradient projected; the groups then only combine them. r, K and
+    fnode as in element_family; the rank-one terms go to K, the volume Hessians are staged in
+    KB[t], WB[t] for pel[t]. Returns sum w_g gV U(J_g)."""
+    nr = W.shape[2]
+    ne = V0.shape[0]
+    vol = np.zeros(ne)
+    hv = np.zeros((ne, 4, 3))
+    p = np.zeros((ne, nr))
+    coef = np.zeros(ne)
+    F = np.empty((3, 3))
+    H = np.empty((3, 3))
+    for t in range(pel.shape[0]):
+        e = pel[t]
+        G = dN[e]
+        _gradient_into(u, tets, e, G, F)
+        for i in range(3):
+            F[i, i] += 1.0
+        cofactor_into(F, H)
+        q = 0.25 * V0[e]
+        vol[e] = q * det3(F)
+        for a in range(4):
+            for i in range(3):
+                hv[e, a, i] = q * (H[i, 0] * G[a, 0] + H[i, 1] * G[a, 1] + H[i, 2] * G[a, 2])
+        _project_force(hv[e], tets, e, W, p[e])
+    gr = np.empty(nr)
+    energy = 0.0
+    for t in range(sel.shape[0]):
+        g = sel[t]
+        s = 0.0
+        for k in range(inc_ptr[g], inc_ptr[g + 1]):
+            s += vol[inc_el[k]]
+        U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
+        energy += w[t] * gV[g] * U
+        c = w[t] * dU
+        gr[:] = 0.0
+        for k in range(inc_ptr[g], inc_ptr[g + 1]):
+            e = inc_el[k]
+            coef[e] += c
+            for i in range(nr):
+                gr[i] += p[e, i]
+            for a in range(4):
+                for i in range(3):
+                    fnode[tets[e, a], i] += c * hv[e, a, i]
+        for i in range(nr):
+            r[i] += c * gr[i]
+        if want_K:
+            c2 = w[t] * d2U / gV[g]
+            for i in range(nr):
+                for j in range(nr):
+                    K[i, j] += c2 * gr[i] * gr[j]
+    if want_K:
+        # U' times the Hessian of each element's volume, with the summed coefficient of its groups
+        P = np.empty((3, 3))
+        A = np.empty((9, 9))
+        D = np.empty((9, 12))
+        fe = np.empty((4, 3))
+        Ke = np.empty((16, 3, 3))
+        for t in range(pel.shape[0]):
+            e = pel[t]
+            if coef[e] == 0.0:
+                KB[t, :, :] = 0.0
+                continue
+            _gradient_into(u, tets, e, dN[e], F)
+            for i in range(3):
+                F[i, i] += 1.0
+            cofactor_into(F, H)
+            P[:, :] = 0.0
+            A[:, :] = 0.0
+            add_pressure(1.0, 0.0, F, H, True, P, A)  # d det F / dF = H, d2 det F = cross hessian
+            _blocks_from_stress(P, A, dN[e], 0.25 * V0[e], True, fe, Ke, D)
+            _stage_tangent(Ke, tets, e, W, coef[e], KB[t], WB[t])
+    return energy
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def group_contributions(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, sel, W, out):
+    """out[t] = projected force of nodal-volume unit sel[t] (ECSW training)."""
+    nr = W.shape[2]
+    for t in nb.prange(sel.shape[0]):
+        F = np.empty((3, 3))
+        H = np.empty((3, 3))
+        fe = np.empty((4, 3))
+        gvec = np.empty(nr)
+        out[t, :] = 0.0
+        _group_unit_force(sel[t], u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, out[t], gvec, F, H, fe)
+
+
+@_njit
+def _group_unit_force(g, u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W, r, gvec, F, H, fe):
+    """Projected force U'(J_g) W^T grad(V_g J_g) of one group, added into r (no node forces)."""
+    s = 0.0
+    for t in range(inc_ptr[g], inc_ptr[g + 1]):
+        e = inc_el[t]
+        _gradient_into(u, tets, e, dN[e], F)
+        for i in range(3):
+            F[i, i] += 1.0
+        s += 0.25 * V0[e] * det3(F)
+    U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
+    for t in range(inc_ptr[g], inc_ptr[g + 1]):
+        e = inc_el[t]
+        G = dN[e]
+        _gradient_into(u, tets, e, G, F)
+        for i in range(3):
+            F[i, i] += 1.0
+        cofactor_into(F, H)
+        for a in range(4):
+            for i in range(3):
+                fe[a, i] = 0.25 * V0[e] * dU * (H[i, 0] * G[a, 0] + H[i, 1] * G[a, 1] + H[i, 2] * G[a, 2])
+        _project_force(fe, tets, e, W, gvec)
+        for c in range(r.shape[0]):
+            r[c] += gvec[c]
+
+
+@_njit
+def section_force(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cut, corner_g, g_ptr, g_el, gV,
+                  gcode, gparams, distal):
+    """Sum over the elements `cut` (those straddling a section) of their internal forces on the
+    nodes flagged `distal`: the force the rest of the body exerts across the section. Nodal
+    pressures come from the groups corner_g (cut, 4) of each element's corners, their J_g from
+    the patch elements g_el[g_ptr[g]:g_ptr[g+1]]."""
+    ng = gV.shape[0]
+    dU = np.zeros(ng)
+    F = np.empty((3, 3))
+    for g in range(ng):
+        s = 0.0
+        for t in range(g_ptr[g], g_ptr[g + 1]):
+            e = g_el[t]
+            _gradient_into(u, tets, e, dN[e], F)
+            for i in range(3):
+                F[i, i] += 1.0
+            s += 0.25 * V0[e] * det3(F)
+        dU[g] = volumetric(gcode[g], gparams[g], s / gV[g])[1]
+    pbar = np.zeros(V0.shape[0])
+    zero = np.zeros(V0.shape[0])
+    for t in range(cut.shape[0]):
+        if nodal_vol[cut[t]]:
+            pbar[cut[t]] = 0.25 * (dU[corner_g[t, 0]] + dU[corner_g[t, 1]] + dU[corner_g[t, 2]] + dU[corner_g[t, 3]])
+    S3 = np.empty((10, 3, 3))
+    S9 = np.empty((2, 9, 9))
+    Fd = np.empty((3, 3))
+    H = np.empty((3, 3))
+    P = np.empty((3, 3))
+    A = np.empty((9, 9))
+    D = np.empty((9, 12))
+    fe = np.empty((4, 3))
+    Ke = np.empty((16, 3, 3))
+    out = np.zeros(3)
+    for t in range(cut.shape[0]):
+        e = cut[t]
+        _element(e, u, v, u, tets, dN, V0, code, params, fibre, act, nodal_vol, pbar, eta, zero, 0.0, 0.0, False,
+                 fe, Ke, S3, S9, F, Fd, H, P, A, D)
+        for a in range(4):
+            if distal[tets[e, a]]:
+                for i in range(3):
+                    out[i] += fe[a, i]
+    return out
