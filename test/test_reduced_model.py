@@ -290,3 +290,19 @@ def test_dense_solver_factors_definite_shifts_or_falls_back_on_indefinite(rng):
     s_used = next(lv for lv in (1e-3, 1e-2, 1e-1, 1.0)
                   if np.all(np.linalg.eigvalsh(indefinite + lv * np.diag(np.abs(np.diag(indefinite)))) > 0))
     assert np.allclose((indefinite + s_used * np.diag(np.abs(np.diag(indefinite)))) @ x, b)
+
+
+def test_body_elements_are_refused_not_ignored():
+    """The reduced body loads do not include Problem.add_body_element yet: refuse, never drop."""
+    class Pull:  # stands in for a cable.MuscleCable: the check must not depend on what it is
+        name, centre = "pull", np.array([0.005, 0.005, 0.01])
+
+    mesh = box(0.01, 0.01, 0.01, 1, 1, 1)
+    problem = Problem(mesh, {"all": neo_hooke_from_E_nu(1e3, 0.3, density=1000.0)})
+    problem.fix(mesh.node_sets["zmin"])
+    problem.add_rigid_body(RigidBody("plate", mesh.node_sets["zmax"], 1e-3, 1e-8, [0.005, 0.005, 0.01]))
+    problem.add_body_element("plate", Pull())
+    problem.finalize()
+    V = np.linalg.qr(np.random.default_rng(1).standard_normal((problem.n_free, 2)))[0]
+    with pytest.raises(NotImplementedError, match="body elements"):
+        ReducedProblem(problem, V, np.zeros((mesh.nodes.shape[0], 3)))

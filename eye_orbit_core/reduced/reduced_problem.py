@@ -108,6 +108,10 @@ class ReducedProblem:
         prescribed values, which must be constants); sampling: Sampling (default: all units);
         inertia: a ReducedInertia already projected for V (default: project it now)."""
         self.problem = problem.finalize()
+        if problem._body_elements:
+            # the body loads below are a copy of Problem's, made before body elements existed
+            raise NotImplementedError("the reduced problem does not yet take body elements "
+                                      "(Problem.add_body_element, e.g. oblique cables)")
         V = np.ascontiguousarray(V, dtype=float)
         if V.ndim != 2 or V.shape[0] != problem.n_free:
             raise ValueError(f"basis must be (n_free={problem.n_free}, r), got {V.shape}")
