@@ -78,22 +78,20 @@ def _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
 
 
 @_njit
+def _workspace():
+    """Scratch arrays of one element evaluation (_element's S3, S9, F, Fd, H, P, A, D, fe, Ke)."""
+    return (np.empty((10, 3, 3)), np.empty((2, 9, 9)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
+            np.empty((3, 3)), np.empty((9, 9)), np.empty((9, 12)), np.empty((4, 3)), np.empty((16, 3, 3)))
+
+
+@_njit
 def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, sel, w, W,
                    r, KB, WB, fnode):
     """Weighted element units: r += sum w_e W_e^T f_e, fnode (local node forces, weighted) +=
     w_e f_e; with want_K, stages w_e K_e and W_e in KB[t], WB[t] (sum_t WB[t]^T KB[t] WB[t] is
     the projected tangent). Returns sum w_e W_e (the stored element energy)."""
     nr = W.shape[2]
-    S3 = np.empty((10, 3, 3))
-    S9 = np.empty((2, 9, 9))
-    F = np.empty((3, 3))
-    Fd = np.empty((3, 3))
-    H = np.empty((3, 3))
-    P = np.empty((3, 3))
-    A = np.empty((9, 9))
-    D = np.empty((9, 12))
-    fe = np.empty((4, 3))
-    Ke = np.empty((16, 3, 3))
+    S3, S9, F, Fd, H, P, A, D, fe, Ke = _workspace()
     g = np.empty(nr)
     zero = np.zeros(V0.shape[0])
     energy = 0.0
@@ -117,16 +115,7 @@ def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
     """out[t] = W_e^T f_e for each element unit sel[t] (ECSW training)."""
     zero = np.zeros(V0.shape[0])
     for t in nb.prange(sel.shape[0]):
-        S3 = np.empty((10, 3, 3))
-        S9 = np.empty((2, 9, 9))
-        F = np.empty((3, 3))
-        Fd = np.empty((3, 3))
-        H = np.empty((3, 3))
-        P = np.empty((3, 3))
-        A = np.empty((9, 9))
-        D = np.empty((9, 12))
-        fe = np.empty((4, 3))
-        Ke = np.empty((16, 3, 3))
+        S3, S9, F, Fd, H, P, A, D, fe, Ke = _workspace()
         _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, 0.0, False, zero,
                       fe, Ke, S3, S9, F, Fd, H, P, A, D)
         _project_force(fe, tets, sel[t], W, out[t])
@@ -275,15 +264,7 @@ def section_force(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, 
     for t in range(cut.shape[0]):
         if nodal_vol[cut[t]]:
             pbar[cut[t]] = 0.25 * (dU[corner_g[t, 0]] + dU[corner_g[t, 1]] + dU[corner_g[t, 2]] + dU[corner_g[t, 3]])
-    S3 = np.empty((10, 3, 3))
-    S9 = np.empty((2, 9, 9))
-    Fd = np.empty((3, 3))
-    H = np.empty((3, 3))
-    P = np.empty((3, 3))
-    A = np.empty((9, 9))
-    D = np.empty((9, 12))
-    fe = np.empty((4, 3))
-    Ke = np.empty((16, 3, 3))
+    S3, S9, _, Fd, H, P, A, D, fe, Ke = _workspace()  # F above is reused
     out = np.zeros(3)
     for t in range(cut.shape[0]):
         e = cut[t]
