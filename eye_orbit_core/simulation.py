@@ -23,7 +23,7 @@ from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, Sta
 from .model import EyeModel
 from .rigid import log_so3, quaternion
 
-__all__ = ["Simulation", "StepReport", "ConvergenceError", "model_spec", "cache_dir"]
+__all__ = ["Simulation", "StepReport", "ConvergenceError", "model_spec", "cache_dir", "model_hash", "load_mesh"]
 
 
 def cache_dir():
@@ -63,11 +63,22 @@ def model_spec(model):
     return {"name": str(model), "mesh": mesh, "dt": dt}
 
 
-def _load_mesh(mesh, eye):
+def load_mesh(mesh, eye):
+    """The mesh of a model spec's `mesh` entry (a preset or an .npz path) for one eye."""
     if mesh in mesh_io.SHIPPED:
         return mesh_io.load(mesh, eye=eye)
     m = mesh_io.load_npz(mesh)
     return mesh_io.mirror(m) if eye == "right" else m
+
+
+def model_hash(mesh, cfg, eye):
+    """What a cached rest or a reduced model is valid for: the mesh, the parameters and the eye."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.nodes).tobytes())
+    h.update(np.ascontiguousarray(mesh.tets).tobytes())
+    h.update(json.dumps(cfg, sort_keys=True, default=str).encode())
+    h.update(eye.encode())
+    return h.hexdigest()[:16]
 
 
 @dataclass
@@ -97,7 +108,7 @@ class Simulation:
             self.parameter_set = parameter_set
             self.cfg = config_mod.load(parameter_set)
         self.eye = eye
-        mesh = _load_mesh(spec["mesh"], eye)
+        mesh = load_mesh(spec["mesh"], eye)
         self.model = EyeModel(mesh, self.cfg)
         self.muscles = list(self.model.muscles)
         self.dt = float(dt if dt is not None else spec["dt"] if spec["dt"] is not None
@@ -105,7 +116,7 @@ class Simulation:
         if not 1e-5 <= self.dt <= 1e-2:
             raise ValueError(f"dt {self.dt} s is outside [1e-5, 1e-2] s")
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
-        self.model_hash = self._hash(mesh)
+        self.model_hash = model_hash(mesh, self.cfg, eye)
         self.rest_activations, self._rest_state = self._resting(use_cache, progress)
         # modified Newton; refactor only when an iteration reduces the residual by less than
         # half: the tangents of bursting muscles are indefinite and factored shifted, whose
@@ -119,14 +130,6 @@ class Simulation:
         self.reset()
 
     # ------------------------------------------------------------------ set-up
-    def _hash(self, mesh):
-        h = hashlib.sha256()
-        h.update(np.ascontiguousarray(mesh.nodes).tobytes())
-        h.update(np.ascontiguousarray(mesh.tets).tobytes())
-        h.update(json.dumps(self.cfg, sort_keys=True, default=str).encode())
-        h.update(self.eye.encode())
-        return h.hexdigest()[:16]
-
     def _resting(self, use_cache, progress):
         path = cache_dir() / f"rest-{self.model_hash}.npz"
         m = self.model
