@@ -150,13 +150,19 @@ class EyeModel:
     def muscle_lengths(self, state):
         """Current path length (m) of each muscle: reference length x volume-mean fibre stretch."""
         u, _, _ = self.problem.node_fields(state, dynamic=False)
-        out = {}
-        for m in self.muscles:
-            asm = self._muscle_asm[m]
-            F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
-            stretch = np.linalg.norm(np.einsum("miJ,mJ->mi", F, asm.fibre), axis=1)
-            out[m] = float(self.path_length0[m] * np.sum(stretch * asm.V0) / asm.V0.sum())
-        return out
+        return {m: self.path_length(m, u) for m in self.muscles}
+
+    def path_length(self, m, u):
+        """Path length (m) of muscle m for node displacements u (n, 3; only its nodes are read)."""
+        asm = self._muscle_asm[m]
+        F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
+        stretch = np.linalg.norm(np.einsum("miJ,mJ->mi", F, asm.fibre), axis=1)
+        return float(self.path_length0[m] * np.sum(stretch * asm.V0) / asm.V0.sum())
+
+    def section_points(self, state):
+        """{muscle: current centroid of its globe-wrapping part}: where its tension acts."""
+        u, _, _ = self.problem.node_fields(state, dynamic=False)
+        return {m: (self.mesh.nodes[n] + u[n]).mean(axis=0) for m, n in self._distal.items()}
 
     def set_activations(self, values):
         for m, a in values.items():

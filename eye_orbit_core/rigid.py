@@ -35,6 +35,16 @@ def log_so3(R):
     return th / (2.0 * np.sin(th)) * w
 
 
+def right_jacobian_inv(phi):
+    """J_r^-1(phi): log(exp(phi) exp(d)) = phi + J_r^-1(phi) d + O(d^2)."""
+    phi = np.asarray(phi, float)
+    th = float(np.linalg.norm(phi))
+    P = hat(phi)
+    c = 1.0 / 12.0 + th * th / 720.0 if th < 1e-3 else \
+        1.0 / th ** 2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
+    return np.eye(3) + 0.5 * P + c * (P @ P)
+
+
 def quaternion(R):
     """Unit quaternion (x, y, z, w) of a rotation matrix, w >= 0 (at w = 0 the first nonzero
     component is positive). scipy's from_matrix takes the largest of the four squared

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .equilibrium import ramp
-from .integrators import NewtonSettings, StaticSolver
+from .integrators import NewtonSettings
 from .movements import THRESHOLD
 
 EDGE = 2e-3  # s, rise/fall time of every activation change
@@ -226,7 +226,7 @@ class SaccadePlanner:
         start, s = self._last_static or (sim.rest_activations, sim.rest_state)
         s = s.copy()
         s.t = 0.0
-        solver = StaticSolver(m.problem, NewtonSettings(max_iterations=40, shift_indefinite=True))
+        solver = sim.static_solver(NewtonSettings(max_iterations=40, shift_indefinite=True))
         with m.driven_by(ramp(start, activations)):
             s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)
         self.static_solves += 1

@@ -2,9 +2,14 @@
 controller or eye head reads. What the ROS node, replay and the saccade experiments share,
 so that they step the same physics the same way (bit-for-bit, for replay).
 
+Two backends step the same model: "fe", the finite-element model itself (the reference), and
+"rom", a reduced model trained from it (reduced/plant.py: projection + hyper-reduction, the
+real-time one). Both offer the same methods and outputs.
+
 The resting equilibrium (equilibrium.solve: a Levenberg-Marquardt search over activations, ~30 s on
 the coarse mesh, minutes on the paper mesh) is cached on disk, keyed by a hash of the mesh,
-the parameter set and the eye; a cached rest is re-checked by one static solve.
+the parameter set and the eye; a cached rest is re-checked by one static solve. A reduced
+model carries the resting activations it was trained at and finds its own rest from them.
 """
 import hashlib
 import json
@@ -90,15 +95,50 @@ class StepReport:
     wall_time: float     # s
 
 
+class FEEye:
+    """The FE backend: what Simulation reads of a state, from the EyeModel itself."""
+
+    def __init__(self, model):
+        self.model, self.problem = model, model.problem
+
+    def integrator(self, rho_inf, newton, max_cuts):
+        return GeneralizedAlpha(self.problem, rho_inf, newton, max_cuts=max_cuts)
+
+    def static_solver(self, settings=None, max_cuts=6):
+        return StaticSolver(self.problem, settings, max_cuts)
+
+    def full_state(self, state):
+        return state
+
+    def muscle_forces(self, state, activations=None):
+        return self.model.muscle_forces(state, activations)
+
+    def muscle_lengths(self, state):
+        return self.model.muscle_lengths(state)
+
+    def section_points(self, state):
+        return self.model.section_points(state)
+
+    def envelope_warnings(self, state, activations):
+        return []
+
+
+BACKENDS = ("fe", "rom")
+
+
 class Simulation:
-    """One eye, stepped in time with generalized-alpha from its resting equilibrium."""
+    """One eye, stepped in time with generalized-alpha from its resting equilibrium, on the FE
+    model (backend "fe") or on a reduced model trained from it (backend "rom"; rom: a
+    ReducedModel file, default the one shipped for the model, or a ReducedModel)."""
 
     MAX_TURN_PER_STEP = 0.2  # rad: 11 deg in one step, 11,000 deg/s at dt = 1 ms
 
     def __init__(self, model="coarse", parameter_set="calibrated", eye="left", dt=None, rho_inf=None,
-                 use_cache=True, progress=None, newton=None, max_cuts=4):
+                 use_cache=True, progress=None, newton=None, max_cuts=4, backend="fe", rom=None):
         if eye not in ("left", "right"):
             raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
         spec = model_spec(model)
         self.model_name = spec["name"]
         if isinstance(parameter_set, dict):  # a validated config (experiments' variations)
@@ -117,7 +157,23 @@ class Simulation:
             raise ValueError(f"dt {self.dt} s is outside [1e-5, 1e-2] s")
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
         self.model_hash = model_hash(mesh, self.cfg, eye)
-        self.rest_activations, self._rest_state = self._resting(use_cache, progress)
+        self.backend = backend
+        if backend == "rom":
+            from .reduced.plant import ReducedEye, shipped_path
+            self._eye = ReducedEye(self.model, shipped_path(self.model_name) if rom is None else rom,
+                                   self.model_hash)
+            self.rom = self._eye.rom
+            acts = self._eye.rest_activations()
+            if acts is None:  # a model file without them: the FE's (cached) rest
+                acts = self._resting(use_cache, progress)[0]
+            self.rest_activations = acts
+            self.model.set_activations(acts)
+            # q = 0 is the FE's rest: made the reduced model's exact equilibrium at these activations
+            self._eye.problem.set_rest_equilibrium(self._eye.rest_state())
+            self._rest_state = self._eye.rest_state()
+        else:
+            self._eye, self.rom = FEEye(self.model), None
+            self.rest_activations, self._rest_state = self._resting(use_cache, progress)
         # modified Newton; refactor only when an iteration reduces the residual by less than
         # half: the tangents of bursting muscles are indefinite and factored shifted, whose
         # fresh factorizations converge linearly anyway (a 14 deg pulse and slide on the coarse
@@ -164,15 +220,14 @@ class Simulation:
     def reset(self):
         """Back to the resting equilibrium, holding the resting activations, at t = 0, with a
         fresh integrator (no factorization kept), so a reset run repeats a fresh one exactly."""
-        self.integrator = GeneralizedAlpha(self.model.problem, self.rho_inf, self._newton,
-                                           max_cuts=self.max_cuts)
+        self.integrator = self._eye.integrator(self.rho_inf, self._newton, self.max_cuts)
         self.state = self._rest_state.copy()
         self.state.t = 0.0
         self.state.v[:] = 0.0
         self.state.vdot[:] = 0.0
         self.state.a[:] = 0.0
         self.model.set_activations(self.rest_activations)
-        self._lengths = self.model.muscle_lengths(self.state)
+        self._lengths = self._eye.muscle_lengths(self.state)
         self._length_rates = {k: 0.0 for k in self.muscles}
 
     def use_rest(self, activations, state):
@@ -188,6 +243,24 @@ class Simulation:
     @property
     def t(self):
         return self.state.t
+
+    @property
+    def problem(self):
+        """What is stepped: the FE Problem, or the ReducedProblem of backend "rom"."""
+        return self._eye.problem
+
+    def static_solver(self, settings=None, max_cuts=6):
+        """A static solver (StaticSolver's interface) on the stepped problem."""
+        return self._eye.static_solver(settings, max_cuts)
+
+    def full_state(self, state=None):
+        """The FE State of `state` (default: the current one), lifted from a reduced one."""
+        return self._eye.full_state(self.state if state is None else state)
+
+    def envelope_warnings(self):
+        """Why the current state lies outside what the reduced model was trained on (empty
+        inside the envelope, and always for the FE backend): its error bound no longer holds."""
+        return self._eye.envelope_warnings(self.state, self.model.activation)
 
     @property
     def rest_state(self):
@@ -233,10 +306,11 @@ class Simulation:
         # Newton can converge to a non-physical root after a violent command (the globe spun
         # through several radians in one step): refuse it instead of carrying it on
         turn = float(np.linalg.norm(log_so3(self.state.bodies[0].R.T @ new.bodies[0].R)))
-        if not np.isfinite(turn) or turn > self.MAX_TURN_PER_STEP or not np.all(np.isfinite(new.u)):
+        field = new.q if self.backend == "rom" else new.u
+        if not np.isfinite(turn) or turn > self.MAX_TURN_PER_STEP or not np.all(np.isfinite(field)):
             raise ConvergenceError(f"non-physical step: the globe turned {turn:.3g} rad in {h:g} s "
                                    f"(more than {self.MAX_TURN_PER_STEP} rad); the state was not accepted")
-        lengths = self.model.muscle_lengths(new)
+        lengths = self._eye.muscle_lengths(new)
         self._length_rates = {k: (lengths[k] - self._lengths[k]) / h for k in self.muscles}
         self._lengths = lengths
         self.state = new
@@ -252,7 +326,7 @@ class Simulation:
         muscle_tension N (dicts in `muscles` order)."""
         s, m = self.state, self.model
         R = s.bodies[0].R
-        d = m.problem.body_dof0[0]
+        d = self.problem.body_dof0[0]
         omega = R @ s.v[d + 3:d + 6]  # body-frame angular velocity to the orbit frame
         yaw, pitch, roll = fick_angles(R)
         # Fick joint axes in the orbit frame: omega = sum_i axis_i * qdot_i
@@ -262,7 +336,7 @@ class Simulation:
             rates = np.linalg.solve(axes.T, omega)
         except np.linalg.LinAlgError:  # gimbal lock at pitch = +-90 deg, far outside the orbit's range
             rates = np.full(3, np.nan)
-        forces = m.muscle_forces(s)
+        forces = self._eye.muscle_forces(s)
         torque = self.muscle_torque(forces)
         return {
             "t": s.t,
@@ -281,19 +355,19 @@ class Simulation:
     def muscle_torque(self, forces=None):
         """Net torque (N*m, orbit frame) of the muscles on the globe about its centre: each muscle's
         section force acts at the centroid of its globe-wrapping part."""
-        m, s = self.model, self.state
-        forces = m.muscle_forces(s) if forces is None else forces
-        u, _, _ = m.problem.node_fields(s, dynamic=False)
-        centre = m.globe.centre + s.bodies[0].c
-        total = np.zeros(3)
-        for k, f in forces.items():
-            nodes = m._distal[k]
-            x = (m.mesh.nodes[nodes] + u[nodes]).mean(axis=0)
-            total += np.cross(x - centre, f)
-        return total
+        s = self.state
+        forces = self._eye.muscle_forces(s) if forces is None else forces
+        points = self._eye.section_points(s)
+        centre = self.model.globe.centre + s.bodies[0].c
+        return sum((np.cross(points[k] - centre, f) for k, f in forces.items()), np.zeros(3))
 
     def describe(self):
         """Metadata a log needs to reproduce the run."""
-        return {"model": self.model_name, "parameter_set": self.parameter_set, "eye": self.eye,
-                "model_hash": self.model_hash, "dt": self.dt, "rho_inf": self.rho_inf,
-                "muscles": self.muscles, "rest_activations": [self.rest_activations[k] for k in self.muscles]}
+        out = {"model": self.model_name, "parameter_set": self.parameter_set, "eye": self.eye,
+               "model_hash": self.model_hash, "dt": self.dt, "rho_inf": self.rho_inf,
+               "muscles": self.muscles, "rest_activations": [self.rest_activations[k] for k in self.muscles],
+               "backend": self.backend}
+        if self.backend == "rom":
+            out.update(rom_file=self._eye.file, rom_sha256=self._eye.sha256, rom_modes=int(self.rom.r),
+                       rom_trained_eye=self.rom.metadata.get("trained_eye", "left"))
+        return out

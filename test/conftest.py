@@ -155,6 +155,7 @@ SLOW_MODULES = {
     "test_offline.py": "bags recorded from coarse-model runs, replayed",
     "test_identify_pretension.py": "forward runs of the coarse model inside a least-squares fit",
     "test_eye_mesh.py": "meshes the eye with gmsh (minutes)",
+    "test_rom_backend.py": "trains a small reduced model from FE steps of the coarse model",
 }
 
 SLOW_TESTS = {

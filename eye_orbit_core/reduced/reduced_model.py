@@ -11,7 +11,9 @@ import numpy as np
 from ..problem import BodyState
 from .inertia import ReducedInertia
 from .outputs import StretchWeights
-from .reduced_problem import ReducedProblem, ReducedState, Sampling
+from .reduced_problem import ReducedProblem, ReducedState, Sampling, basis_node_field
+
+_MIRROR = np.array([1.0, -1.0, 1.0])
 
 FORMAT = 1
 
@@ -50,13 +52,38 @@ class ReducedModel:
         z = np.zeros(self.r + 6 * len(self.rest_bodies))
         return ReducedState(t, np.zeros(self.r), [b.copy() for b in self.rest_bodies], z.copy(), z.copy(), z.copy())
 
+    def hashes(self):
+        """{eye: FE model hash} this model is valid for (a single hash: the eye it was trained on)."""
+        h = self.metadata.get("model_hash")
+        return dict(h) if isinstance(h, dict) else {self.metadata.get("trained_eye", "left"): h}
+
     def check(self, model_hash):
+        """The eye this model serves for FE model `model_hash` (None: no check, the trained eye);
+        ModelMismatchError if it was trained for another FE model."""
+        hashes = self.hashes()
         if model_hash is None:
-            return
-        mine = self.metadata.get("model_hash")
-        if mine != model_hash:
-            raise ModelMismatchError(f"this reduced model was trained for FE model hash {mine}, not {model_hash}: "
-                                     "train one for this model with `eye-orbit rom train`")
+            return self.metadata.get("trained_eye", "left")
+        for eye, h in hashes.items():
+            if h == model_hash:
+                return eye
+        raise ModelMismatchError(f"this reduced model was trained for FE model hash "
+                                 f"{', '.join(f'{h} ({e})' for e, h in hashes.items())}, not {model_hash}: "
+                                 "train one for this model with `eye-orbit rom train`")
+
+    def mirrored(self, problem):
+        """The same model for the other eye, on that eye's FE problem. The other eye's mesh is this
+        one mirrored y -> -y with node and element order kept (mesh_io.mirror), so its tissue
+        modes are these with the y components negated, its rest poses are mirrored
+        (c -> S c, R -> S R S), the sampled units and weights are the same units, and only the
+        mass is projected again."""
+        free = problem._free_mask
+        flip = np.broadcast_to(_MIRROR, free.shape)[free]
+        V = self.V * flip[:, None]
+        S = np.diag(_MIRROR)
+        bodies = [BodyState(b.c * _MIRROR, S @ b.R @ S) for b in self.rest_bodies]
+        inertia = ReducedInertia(problem.finalize(), basis_node_field(problem, V)).arrays()
+        meta = dict(self.metadata, mirrored_from=self.metadata.get("trained_eye", "left"))
+        return ReducedModel(V, self.u_rest * _MIRROR, bodies, self.sampling, inertia, meta, dict(self.stretch))
 
     def save(self, path):
         arrays = {"V": self.V, "u_rest": self.u_rest,

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..problem import BodyState, State
-from ..rigid import exp_so3, hat
+from ..rigid import exp_so3, hat, log_so3, right_jacobian_inv
 from . import kernels
 from .inertia import ReducedInertia
 
@@ -137,6 +137,9 @@ class ReducedProblem:
             raise ValueError("the projected mass does not belong to this basis and these bodies")
         self._build_local(Vn)
         self._build_loads(Vn)
+        # a constant generalized force added to the residual (see set_rest_equilibrium)
+        self.force_offset = np.zeros(self.n_dofs)
+        self._offset_R = [np.eye(3) for _ in self.bodies]
 
     # ------------------------------------------------------------------ set-up
     def _build_local(self, Vn):
@@ -286,6 +289,7 @@ class ReducedProblem:
             self.inertia.forces(state.vdot[:r] + aM * state.v[:r], Rs, motions, res, moments)
             if want_K:
                 self.inertia.tangent(Rs, cM + aM * cV, K)
+        energy += self._add_offset(state, res)
         scale = res.copy()
         self._external(state, Rs, res, moments)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
@@ -362,9 +366,44 @@ class ReducedProblem:
             ke += 0.5 * b.mass * V @ V + 0.5 * W @ b.inertia @ W
         return ke + self.inertia.kinetic_energy(state.v[:r], Vs, motions)
 
+    def set_rest_equilibrium(self, rest):
+        """Make `rest` (a ReducedState of an FE equilibrium, e.g. q = 0 at the FE's rest, with the
+        activations that hold it set) an exact equilibrium: the sampled units' residual there,
+        the fit error of the hyper-reduction, is subtracted from every later residual. A
+        constant force is the gradient of a linear potential (q and the centres; for the
+        rotations a torque fixed in the body), so the model stays Lagrangian; without it a
+        1e-4 fit of two large, nearly cancelling force families leaves a rest torque that
+        turns the resting eye by tenths of a degree."""
+        self.force_offset = np.zeros(self.n_dofs)
+        self.force_offset = -self.evaluate(rest, dynamic=False, want_K=False)[0]
+        self._offset_R = [bs.R.copy() for bs in rest.bodies]
+
+    def _add_offset(self, state, res):
+        """res += the gradient of the offset's potential f0 . (q, c) + tau0 . log(R0^T R); returns
+        that potential. (Its tangent, of the order of the fit error, is left out.)"""
+        f0, r = self.force_offset, self.r
+        res[:r] += f0[:r]
+        energy = f0[:r] @ state.q
+        for d, bs, R0 in zip(self.body_dof0, state.bodies, self._offset_R):
+            phi = log_so3(R0.T @ bs.R)
+            res[d:d + 3] += f0[d:d + 3]
+            res[d + 3:d + 6] += right_jacobian_inv(phi).T @ f0[d + 3:d + 6]
+            energy += f0[d:d + 3] @ bs.c + f0[d + 3:d + 6] @ phi
+        return energy
+
     def strain_energy(self, state):
         """The (weighted) stored energy of the tissue."""
         return self.evaluate(state, dynamic=False, want_K=False)[2]["energy"]
+
+    def potential_energy(self, state, info):
+        """Total potential of a static state (the weighted stored energy and the bodies' springs),
+        the merit of a static solve's line search; None when dead loads act (not expressed here)."""
+        pb = self.problem
+        if self._loads or pb._body_forces or pb._body_torques or np.any(pb.gravity):
+            return None
+        springs = sum(0.5 * np.sum(pb._body_springs.get(i, np.zeros(3)) * bs.c * bs.c)
+                      for i, bs in enumerate(state.bodies))
+        return info["energy"] + springs
 
 
 _I3 = np.eye(3)

@@ -1,0 +1,138 @@
+"""The reduced eye behind ``Simulation(backend="rom")``: a trained ReducedModel on its FE
+EyeModel, and what the simulation reads of a state (muscle forces, path lengths, the points
+the tensions act at, the full field), computed from the reduced state without a full
+assembly. Also the trained envelope: where the model's error bound was measured.
+"""
+import hashlib
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..integrators import StaticSolver
+from .integrator import DenseSymmetricSolver, ReducedGeneralizedAlpha
+from .outputs import SectionForce, region_elements
+from .reduced_model import ReducedModel
+from .reduced_problem import Lift
+
+ROM_DIR = resources.files("eye_orbit_core") / "data" / "rom"
+ENVELOPE_MARGIN = 0.1  # of a trained range, on either side, before a state counts as outside it
+
+
+def shipped_path(model_name):
+    """The reduced model shipped for a model preset (FileNotFoundError naming the fix if none)."""
+    path = Path(str(ROM_DIR / f"{model_name}.npz"))
+    if not path.is_file():
+        raise FileNotFoundError(f"no reduced model is shipped for model {model_name!r} ({path}); "
+                                f"train one with `eye-orbit rom train --model {model_name} --out FILE` "
+                                "and pass it as rom=FILE")
+    return path
+
+
+def file_sha256(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+class ReducedStaticSolver(StaticSolver):
+    """StaticSolver on a ReducedProblem: dense solver; prescribed values are constants of
+    u_rest, so there is nothing to predict."""
+
+    def __init__(self, reduced_problem, settings=None, max_cuts=6):
+        super().__init__(reduced_problem, settings, max_cuts)
+        self.solver = DenseSymmetricSolver(self.settings.shift_indefinite)
+
+    def _predict(self, trial, t):
+        pass
+
+
+class ReducedEye:
+    """A ReducedModel serving one eye of an EyeModel whose FE model hash is `model_hash` (the
+    trained eye's model, or its mirror image for the other eye)."""
+
+    def __init__(self, model, rom, model_hash):
+        if not isinstance(rom, ReducedModel):
+            path = Path(rom)
+            if not path.is_file():
+                raise ValueError(f"reduced model file {path} does not exist")
+            self.file, self.sha256 = str(path), file_sha256(path)
+            rom = ReducedModel.load(path)
+        else:
+            self.file, self.sha256 = None, None
+        eye = rom.check(model_hash)
+        if eye != rom.metadata.get("trained_eye", "left"):
+            rom = rom.mirrored(model.problem)
+        self.rom, self.model = rom, model
+        self.problem = rp = rom.problem_for(model.problem)
+        pb = model.problem
+        self.section = {m: SectionForce(rp, region_elements(pb, m), model._distal[m]) for m in model.muscles}
+        self.stretch = {m: rom.stretch_for(rp, m) for m in model.muscles if m in rom.stretch}
+        # muscles without trained stretch weights: their exact length from their own nodes
+        self._length_lift = {m: Lift(pb, rp.Vn, rp.u_rest, np.unique(model._muscle_asm[m].tets))
+                             for m in model.muscles if m not in self.stretch}
+        self._distal = Lift(pb, rp.Vn, rp.u_rest, np.concatenate([model._distal[m] for m in model.muscles]))
+        self._distal_split = np.cumsum([len(model._distal[m]) for m in model.muscles])[:-1]
+        env = rom.metadata.get("envelope") or {}
+        self.envelope = {k: np.asarray(v, float) for k, v in env.items() if k in ("q_min", "q_max")}
+        self.activation_range = {k: env[k] for k in ("activation_min", "activation_max") if k in env}
+
+    # ------------------------------------------------------------------ solvers and states
+    def rest_activations(self):
+        acts = self.rom.metadata.get("rest_activations")
+        return None if acts is None else {m: float(acts[m]) for m in self.model.muscles}
+
+    def rest_state(self):
+        return self.rom.rest_state()
+
+    def integrator(self, rho_inf, newton, max_cuts):
+        return ReducedGeneralizedAlpha(self.problem, rho_inf, newton, max_cuts=max_cuts)
+
+    def static_solver(self, settings=None, max_cuts=6):
+        return ReducedStaticSolver(self.problem, settings, max_cuts)
+
+    def full_state(self, state):
+        return self.problem.lift(state)
+
+    # ------------------------------------------------------------------ outputs
+    def muscle_forces(self, state, activations=None):
+        m = self.model
+        return {k: -self.section[k](state, m.w_a(k, activations=activations)) for k in m.muscles}
+
+    def muscle_lengths(self, state):
+        m = self.model
+        out = {}
+        for k in m.muscles:
+            if k in self.stretch:
+                out[k] = float(m.path_length0[k] * self.stretch[k](state))
+            else:
+                lift = self._length_lift[k]
+                u = np.zeros((m.mesh.n_nodes, 3))
+                u[lift.nodes] = lift(state, dynamic=False)[0]
+                out[k] = m.path_length(k, u)
+        return out
+
+    def section_points(self, state):
+        """{muscle: current centroid of its globe-wrapping part} (where its tension acts)."""
+        u, _ = self._distal(state, dynamic=False)
+        x = self.model.mesh.nodes[self._distal.nodes] + u
+        return {k: p.mean(axis=0) for k, p in zip(self.model.muscles, np.split(x, self._distal_split))}
+
+    # ------------------------------------------------------------------ envelope
+    def envelope_warnings(self, state, activations):
+        """What about this state lies outside what training saw (by more than ENVELOPE_MARGIN of
+        each trained range): reduced coordinates and activations. Empty inside."""
+        out = []
+        if self.envelope:
+            lo, hi = self.envelope["q_min"], self.envelope["q_max"]
+            pad = ENVELOPE_MARGIN * np.maximum(hi - lo, 1e-12)
+            bad = np.flatnonzero((state.q < lo - pad) | (state.q > hi + pad))
+            if len(bad):
+                k = bad[np.argmax(np.maximum(lo[bad] - state.q[bad], state.q[bad] - hi[bad]) / pad[bad])]
+                out.append(f"{len(bad)} of {len(lo)} reduced coordinates outside the trained range "
+                           f"(mode {k}: {state.q[k]:.3g}, trained [{lo[k]:.3g}, {hi[k]:.3g}])")
+        if self.activation_range:
+            amin, amax = self.activation_range["activation_min"], self.activation_range["activation_max"]
+            for k, a in activations.items():
+                if k in amin and not amin[k] - ENVELOPE_MARGIN * (amax[k] - amin[k]) - 1e-9 <= a <= \
+                        amax[k] + ENVELOPE_MARGIN * (amax[k] - amin[k]) + 1e-9:
+                    out.append(f"activation of {k} {a:.3f} outside the trained [{amin[k]:.3f}, {amax[k]:.3f}]")
+        return out
