@@ -251,6 +251,8 @@ def build_parser():
     rp.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")
     rp.add_argument("--tolerance", type=float, default=1e-9, help="largest allowed gaze difference, rad (default 1e-9)")
     rp.add_argument("--json", help="write the result to this JSON file")
+    rp.add_argument("--rom", help="the reduced-model file of a bag run on backend rom, when it is neither where "
+                    "it was recorded nor the shipped one (its SHA-256 must match the bag's)")
     rp.set_defaults(func=_offline("replay"))
     an = sub.add_parser("analyze", help="plots and a JSON summary of the movements in a bag")
     an.add_argument("bag", help="MCAP file written by the node (or a directory holding one)")

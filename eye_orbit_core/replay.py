@@ -45,8 +45,31 @@ def _version():
         return "unknown"
 
 
-def replay(path, tolerance=1e-9, progress=None, log=print):
+def _reduced_model(md, rom):
+    """The reduced-model file a bag recorded with backend "rom" was run with: `rom` if given, else
+    the recorded path, else the shipped one, whichever has the recorded SHA-256."""
+    from .reduced.plant import file_sha256, shipped_path
+    want = md.get("rom_sha256")
+    if rom is not None:
+        candidates = [Path(rom)]
+    else:
+        candidates = [Path(md["rom_file"])] if md.get("rom_file") else []
+        try:
+            candidates.append(shipped_path(md["model"]))
+        except FileNotFoundError:
+            pass
+    for c in candidates:
+        if c.is_file() and (want is None or file_sha256(c) == want):
+            return c
+    tried = ", ".join(str(c) for c in candidates) or "none"
+    raise BagError(f"the bag was run on a reduced model with SHA-256 {want}; no such file here (tried {tried}); "
+                   "pass the file with --rom")
+
+
+def replay(path, tolerance=1e-9, progress=None, log=print, rom=None):
     """Re-run the bag's model with its commands; compare the gaze at every logged gaze sample.
+    A bag of backend "rom" is re-run on the same reduced-model file (rom: its path, when it is
+    neither where it was recorded nor the shipped one).
 
     Returns a dict (max_difference_rad, worst_time_s, samples, steps, wall_time_s, model,
     parameter_set, eye, dt, model_hash, truncated, ...). Raises BagError for input it cannot
@@ -66,10 +89,14 @@ def replay(path, tolerance=1e-9, progress=None, log=print):
     what = (f"model {md['model']!r}, parameter set {md['parameter_set']!r}, eye {md['eye']}, dt {dt:g} s"
             + (f", rho_inf {rho:g}" if rho is not None else ""))
     log(f"replay: {p.name}: rebuilding {what} (resting equilibrium from the cache, or ~30 s on coarse)")
+    backend = md.get("backend", "fe")
+    kw = {"backend": backend, "rom": _reduced_model(md, rom)} if backend == "rom" else {}
+    if kw:
+        log(f"replay: backend rom, reduced model {kw['rom']}")
     t0 = time.perf_counter()
     try:
         sim = Simulation(md["model"], md["parameter_set"], eye=md["eye"], dt=dt,
-                         rho_inf=None if rho is None else float(rho))
+                         rho_inf=None if rho is None else float(rho), **kw)
     except Exception as e:  # noqa: BLE001 - config/model errors carry their own message
         raise BagError(f"cannot rebuild {what} from the bag's metadata: {e}") from None
     build_s = time.perf_counter() - t0
@@ -125,6 +152,7 @@ def replay(path, tolerance=1e-9, progress=None, log=print):
     return {
         "bag": str(p), "truncated": bag.truncated, "bag_message": bag.message,
         "model": md["model"], "parameter_set": md["parameter_set"], "eye": md["eye"], "dt": dt,
+        "backend": backend, "rom": str(kw["rom"]) if kw else None,
         "rho_inf": sim.rho_inf, "model_hash": sim.model_hash,
         "samples": int(len(diff)), "steps": n_steps, "simulated_s": n_steps * dt,
         "commands_applied": applied, "commands_after_last_gaze": len(commands) - ci,
@@ -140,7 +168,7 @@ def command(args):
     """`eye-orbit replay`: exit 0 within tolerance, 1 above it, 2 for input it cannot replay."""
     bar = progress_.bar("replay: steps")
     try:
-        r = replay(args.bag, tolerance=args.tolerance, progress=bar)
+        r = replay(args.bag, tolerance=args.tolerance, progress=bar, rom=getattr(args, "rom", None))
     except BagError as e:
         print(f"eye-orbit replay: error: {e}", file=sys.stderr)
         return EXIT_INPUT
@@ -148,7 +176,7 @@ def command(args):
         bar.close()
     print(f"replay of {r['bag']}" + ("  (TRUNCATED bag: replayed its finished chunks)" if r["truncated"] else ""))
     print(f"  model {r['model']}, parameter set {r['parameter_set']}, eye {r['eye']}, dt {r['dt']:g} s, "
-          f"hash {r['model_hash']}")
+          f"hash {r['model_hash']}, backend {r['backend']}" + (f" ({r['rom']})" if r["rom"] else ""))
     print(f"  {r['steps']} steps ({r['simulated_s']:.4g} s simulated), {r['commands_applied']} commands applied"
           + (f", {r['commands_after_last_gaze']} after the last gaze sample ignored" if r["commands_after_last_gaze"] else ""))
     print(f"  wall time {r['wall_time_s']:.2f} s ({r['wall_time_per_step_ms']:.1f} ms/step; model set-up {r['build_s']:.1f} s)")
