@@ -5,7 +5,7 @@ VENV  := .venv
 PY    := $(VENV)/bin/python
 ARGS  ?=
 
-.PHONY: setup demo test test-fast bench clean distclean
+.PHONY: setup demo test test-fast bench soak clean distclean
 
 setup:
 	bash scripts/setup.sh
@@ -24,8 +24,12 @@ test-fast: setup
 
 bench: setup
 	@set -e; shopt -s nullglob; found=0; \
-	for b in benchmarks/*.py; do found=1; echo "=== $$b"; $(PY) "$$b" $(ARGS); done; \
-	[ $$found = 1 ] || echo "no benchmarks/*.py yet"
+	for b in benchmarks/bench_*.py; do found=1; echo "=== $$b"; $(PY) "$$b" $(ARGS); done; \
+	[ $$found = 1 ] || echo "no benchmarks/bench_*.py yet"
+
+# the 10-minute soak of the node on the reduced model (not part of bench)
+soak: setup
+	$(PY) benchmarks/soak_rom.py $(ARGS)
 
 # Build products only; the venv stays (distclean removes it too).
 clean:
