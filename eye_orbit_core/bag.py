@@ -54,12 +54,12 @@ class BagContents:
         return sum(len(v) for v in self.topics.values())
 
     def eye_orbit(self) -> dict[str, Any]:
-        """The ``eye_orbit`` metadata record with its JSON values decoded (version and model
-        hash stay strings)."""
+        """The ``eye_orbit`` metadata record with its JSON values decoded (version, model hash and
+        ROM SHA-256 stay strings)."""
         out: dict[str, Any] = {}
         for k, v in self.metadata.get(METADATA_NAME, {}).items():
             try:
-                out[k] = json.loads(v) if k not in ("version", "model_hash") else v
+                out[k] = json.loads(v) if k not in ("version", "model_hash", "rom_sha256") else v
             except ValueError:
                 out[k] = v
         return out

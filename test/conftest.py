@@ -146,6 +146,40 @@ def warm_rest_cache():
 # these lists assign the tier of modules and tests without editing them (measurements:
 # docs/testing.md).
 
+@pytest.fixture(scope="session")
+def small_rom(warm_rest_cache, tmp_path_factory):
+    """A small reduced model of the coarse left eye, trained from 8 FE steps (MR 0.35, LR 0.05
+    from rest), with the metadata a trained file has (both eyes' hashes, rest activations,
+    envelope): {"path", "sim" (the FE Simulation after the run), "states", "activations"}. For
+    plumbing tests; its accuracy away from this run is not the point."""
+    from eye_orbit_core import config, reduced
+    from eye_orbit_core.simulation import Simulation, load_mesh, model_hash
+    warm_rest_cache()
+    sim = Simulation("coarse")
+    states, acts = [sim.state.copy()], []
+    for _ in range(8):
+        a = dict(sim.rest_activations, MR=0.35, LR=0.05)
+        sim.set_activations(a)
+        sim.step()
+        states.append(sim.state.copy())
+        acts.append(a)
+    rom = reduced.train(sim.model.problem, states, sim.rest_state, energy_tol=1e-10, ecsw_tol=1e-4,
+                        stretch_regions=sim.muscles)
+    free = sim.model.problem._free_mask
+    q = np.array([rom.V.T @ (s.u[free] - rom.u_rest[free]) for s in states])
+    every = [sim.rest_activations] + acts
+    cfg = config.load("calibrated")
+    rom.metadata.update(
+        model_hash={e: model_hash(load_mesh("coarse", e), cfg, e) for e in ("left", "right")},
+        trained_eye="left", rest_activations=sim.rest_activations,
+        envelope={"q_min": q.min(axis=0).tolist(), "q_max": q.max(axis=0).tolist(),
+                  "activation_min": {m: min(a[m] for a in every) for m in sim.muscles},
+                  "activation_max": {m: max(a[m] for a in every) for m in sim.muscles}})
+    path = tmp_path_factory.mktemp("rom") / "coarse-small.npz"
+    rom.save(path)
+    return {"path": path, "sim": sim, "states": states, "activations": acts}
+
+
 SLOW_MODULES = {
     "test_ros_node.py": "the eye_dynamics node as a process, driven over DDS",
     "test_saccade_generator.py": "saccade_generator as a process; plans on the coarse model",

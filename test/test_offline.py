@@ -113,6 +113,28 @@ def test_replay_reproduces_gaze(bag, tmp_path, capsys):
     assert "step" in text.err  # progress
 
 
+def test_replay_of_a_reduced_model_bag(small_rom, tmp_path, capsys):
+    """A bag of backend rom replays on the same reduced-model file bit for bit; a file with other
+    contents (its SHA-256 differs from the recorded one) is refused with a clear error."""
+    rom_sim = Simulation("coarse", "calibrated", "left", backend="rom", rom=small_rom["path"])
+    r = [rom_sim.rest_activations[m] for m in rom_sim.muscles]
+    schedule = {2: [("/activations", Float64MultiArray(data=[r[0] - 0.05, r[1] + 0.2, r[2], r[3]]))]}
+    path = tmp_path / "rom.mcap"
+    record_run(path, rom_sim, schedule, 10)
+    out = tmp_path / "replay.json"
+    code = run_cli("replay", path, "--json", out)
+    text = capsys.readouterr()
+    assert code == 0, text.out + text.err
+    res = json.loads(out.read_text())
+    assert res["backend"] == "rom" and res["rom"] == str(small_rom["path"])
+    assert res["max_difference_rad"] == 0.0 and res["steps"] == 10
+    other = tmp_path / "other.npz"
+    other.write_bytes(small_rom["path"].read_bytes() + b"\0")  # same model, other bytes
+    code = run_cli("replay", path, "--rom", other)
+    err = capsys.readouterr().err
+    assert code == 2 and "SHA-256" in err and "--rom" in err
+
+
 def _copy_with(src, dst, edit_gaze, until_ns):
     """Re-record `src` into `dst` message by message (same order and times) up to until_ns,
     passing each gaze message through edit_gaze(t_ns, msg)."""

@@ -1,51 +1,24 @@
 """Simulation(backend="rom"): the reduced model behind the same interface as the FE model.
 
-A small reduced model is trained here from a few FE steps of the coarse eye (its accuracy is
+A small reduced model is trained from a few FE steps of the coarse eye (conftest.small_rom) (its accuracy is
 not the point: the shipped models' accuracy is checked by `eye-orbit rom check` and
 test_rom_training.py); these tests check the plumbing: outputs, mirroring for the other eye,
 repeatability, the envelope, the planner's statics, and clear errors."""
 import numpy as np
 import pytest
 
-from eye_orbit_core import config, reduced
+from eye_orbit_core import reduced
 from eye_orbit_core.gaze import fick_angles
-from eye_orbit_core.simulation import Simulation, load_mesh, model_hash
+from eye_orbit_core.simulation import Simulation
 
-MR_PULL = 0.35  # MR activation of the training run (the rest holds about 0.08)
+@pytest.fixture(scope="module")
+def fe_run(small_rom):
+    return small_rom["sim"], small_rom["states"], small_rom["activations"]
 
 
 @pytest.fixture(scope="module")
-def fe_run(warm_rest_cache):
-    warm_rest_cache()
-    sim = Simulation("coarse")
-    states, acts = [sim.state.copy()], []
-    for k in range(8):
-        a = dict(sim.rest_activations, MR=MR_PULL, LR=0.05)
-        sim.set_activations(a)
-        sim.step()
-        states.append(sim.state.copy())
-        acts.append(a)
-    return sim, states, acts
-
-
-@pytest.fixture(scope="module")
-def rom_file(fe_run, tmp_path_factory):
-    sim, states, acts = fe_run
-    cfg = config.load("calibrated")
-    rom = reduced.train(sim.model.problem, states, sim.rest_state, energy_tol=1e-10, ecsw_tol=1e-4,
-                        stretch_regions=sim.muscles)
-    q = np.array([rom.V.T @ (s.u[sim.model.problem._free_mask] - rom.u_rest[sim.model.problem._free_mask])
-                  for s in states])
-    every = [sim.rest_activations] + acts
-    rom.metadata.update(
-        model_hash={e: model_hash(load_mesh("coarse", e), cfg, e) for e in ("left", "right")},
-        trained_eye="left", rest_activations=sim.rest_activations,
-        envelope={"q_min": q.min(axis=0).tolist(), "q_max": q.max(axis=0).tolist(),
-                  "activation_min": {m: min(a[m] for a in every) for m in sim.muscles},
-                  "activation_max": {m: max(a[m] for a in every) for m in sim.muscles}})
-    path = tmp_path_factory.mktemp("rom") / "coarse-test.npz"
-    rom.save(path)
-    return path
+def rom_file(small_rom):
+    return small_rom["path"]
 
 
 def _run(sim, acts):
