@@ -1,8 +1,15 @@
 """The main job, end to end (what `make demo` runs; launch/demo.launch.py does the same on a
 ROS 2 install): start `saccade_generator` (it plans its saccades on the model), then
 `eye_dynamics` (coarse model, recording a bag) as separate processes through the installed
-executables, exactly as `ros2 run` would; when the generator has finished its sequence, stop
-the node with SIGINT (the bag is finalized), analyse the bag and print a summary.
+executables, exactly as `ros2 run` would; when the sequence is done, stop the node with SIGINT
+(the bag is finalized), analyse the bag and print a summary.
+
+Backend rom (the default): both run on the shipped reduced model at real_time_factor 1, and the
+demo itself acts as the vision system of an eye head: it publishes a sequence of gaze targets
+(4 directions, returns to primary, a 20 deg saccade) on the generator's ~/gaze_target, one every
+`--interval` s of the node's simulated time; the summary gives each target, where the eye held
+before the next one, and the measured real-time factor. Backend fe (`--backend fe`) is the FE
+demo as before: the generator's planned saccade(s) to `--targets` on the FE model.
 
 The children's output is streamed with a prefix (their progress lines: fraction done and ETA
 of the resting equilibrium, the planning and the sequence); when nothing was printed for
@@ -88,16 +95,101 @@ def main(argv=None):
     ap.add_argument("--parameter-set", default="calibrated", choices=["calibrated", "seed"])
     ap.add_argument("--mode", default="pulse_step", choices=["pulse_step", "paper_ramp"],
                     help="saccade_generator's profiles: the planner's pulse-steps or the paper's MR ramp")
-    ap.add_argument("--targets", default="-10.0", help="horizontal gaze targets, deg (+left), comma separated")
+    ap.add_argument("--backend", default="rom", choices=["rom", "fe"],
+                    help="rom: the shipped reduced model, live targets, real time; fe: the FE model (slow motion)")
+    ap.add_argument("--rom", default="", help="reduced-model file (default: the shipped one)")
+    ap.add_argument("--targets", default=None,
+                    help="gaze targets, comma separated: backend fe: horizontal positions in deg (+left; default "
+                         "-10); backend rom: yaw:pitch pairs in deg (+left, +down; default: 4 directions with "
+                         "returns and a 20 deg saccade)")
+    ap.add_argument("--interval", type=float, default=0.4, help="backend rom: s of simulated time per target")
     ap.add_argument("--real-time-factor", type=float, default=1.0)
     ap.add_argument("--timeout", type=float, default=3600.0, help="give up after this many wall seconds")
     args = ap.parse_args(argv)
     try:
-        targets = [float(x) for x in args.targets.split(",") if x.strip()]
-    except ValueError:
-        raise SystemExit(f"demo: --targets must be numbers separated by commas, got {args.targets!r}")
+        targets = _targets(args)
+    except ValueError as e:
+        raise SystemExit(f"demo: --targets: {e}")
     with Heartbeat() as hb:
         return _run(args, targets, hb)
+
+
+LIVE_SEQUENCE = "-10:0,0:0,10:0,0:0,0:-10,0:0,0:10,0:0,-20:0,0:0"
+
+
+def _targets(args):
+    """--targets as floats (backend fe) or (yaw, pitch) pairs (backend rom); ValueError names the problem."""
+    text = args.targets if args.targets is not None else ("-10.0" if args.backend == "fe" else LIVE_SEQUENCE)
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise ValueError("no targets")
+    try:
+        if args.backend == "fe":
+            return [float(x) for x in items]
+        pairs = [tuple(float(v) for v in x.split(":")) for x in items]
+    except ValueError:
+        raise ValueError(f"expected {'numbers' if args.backend == 'fe' else 'yaw:pitch pairs'} separated by "
+                         f"commas, got {text!r}") from None
+    if any(len(p) != 2 for p in pairs):
+        raise ValueError(f"each target is yaw:pitch (deg), got {text!r}")
+    return pairs
+
+
+class TargetPlayer:
+    """The demo's vision system: publishes each gaze target on the generator's ~/gaze_target once the
+    node's simulated time (its ~/joint_states stamps) has moved `interval` s past the previous one,
+    and keeps the gaze the eye held just before each next target (or the end)."""
+
+    def __init__(self, targets, interval, domain_id):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from geometry_msgs.msg import Vector3Stamped
+        from sensor_msgs.msg import JointState
+        self.targets, self.interval = list(targets), float(interval)
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node("demo_targets", context=self.ctx)
+        self.pub = self.node.create_publisher(Vector3Stamped, "/saccade_generator/gaze_target", 10)
+        self._msg = Vector3Stamped
+        self.node.create_subscription(JointState, "/eye_dynamics/joint_states", self._on_state, 50)
+        self.t_sim, self.position, self.next_at, self.k = None, None, None, 0
+        self.held = []  # (target, (yaw, pitch) deg held before the next target)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        threading.Thread(target=self.ex.spin, daemon=True).start()
+
+    def _on_state(self, m):
+        import math
+        self.t_sim = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        self.position = (math.degrees(m.position[0]), math.degrees(m.position[1]))
+        if self.next_at is None:
+            self.next_at = self.t_sim + 0.05
+        if self.t_sim >= self.next_at and self.k <= len(self.targets):
+            if self.k > 0:
+                self.held.append((self.targets[self.k - 1], self.position))
+            if self.k < len(self.targets):
+                self._publish(*self.targets[self.k])
+            self.k += 1
+            self.next_at += self.interval
+
+    def _publish(self, yaw_deg, pitch_deg):
+        import math
+        y, p = math.radians(yaw_deg), math.radians(pitch_deg)
+        msg = self._msg()
+        msg.header.frame_id = ""  # the orbit frame: x forward, y left, z up
+        msg.vector.x, msg.vector.y, msg.vector.z = math.cos(p) * math.cos(y), math.cos(p) * math.sin(y), -math.sin(p)
+        self.pub.publish(msg)
+
+    @property
+    def finished(self):
+        return self.k > len(self.targets)
+
+    def close(self):
+        import rclpy
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
 
 
 def _run(args, targets, hb):
@@ -109,9 +201,12 @@ def _run(args, targets, hb):
     env.update(PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
     t_start = time.perf_counter()
     failure = None  # the first ERROR line of the node, if it stops with one
-    same = ["-p", f"model:={args.model}", "-p", f"parameter_set:={args.parameter_set}"]
-    gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", *same, "-p", f"mode:={args.mode}",
-               "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
+    live = args.backend == "rom"
+    same = ["-p", f"model:={args.model}", "-p", f"parameter_set:={args.parameter_set}",
+            "-p", f"backend:={args.backend}"] + (["-p", f"rom:={args.rom}"] if args.rom else [])
+    gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", *same]
+    gen_cmd += ["-p", "mode:=live"] if live else ["-p", f"mode:={args.mode}",
+                                                   "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
     node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", *same,
                 "-p", "log.enabled:=true", "-p", f"log.path:={out}/",
                 "-p", f"real_time_factor:={args.real_time_factor}",
@@ -121,7 +216,7 @@ def _run(args, targets, hb):
     gen = subprocess.Popen(gen_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ready, gen_lines, node_lines = threading.Event(), [], []
     threading.Thread(target=_pump, args=(gen, "saccade_generator", gen_lines, say, ready, "ready:"), daemon=True).start()
-    node = None
+    node = player = None
     try:
         while not ready.wait(1.0):
             if gen.poll() is not None:
@@ -134,11 +229,19 @@ def _run(args, targets, hb):
         threading.Thread(target=_pump, args=(node, "eye_dynamics", node_lines, say), daemon=True).start()
         t_run = time.perf_counter()
         running = False
-        while gen.poll() is None:
+        if live:
+            player = TargetPlayer(targets, args.interval, int(env["ROS_DOMAIN_ID"]))
+        while (gen.poll() is None) if not live else not player.finished:
             time.sleep(0.5)
             if not running and any("ready:" in line for line in node_lines):
                 running = True
-                hb.set_phase("eye_dynamics running the saccade sequence (the generator's lines give the progress)")
+                hb.set_phase("eye_dynamics running the saccade sequence (the generator's lines give the progress)"
+                             if not live else f"eye_dynamics running; the demo publishes {len(targets)} gaze targets")
+            if live and gen.poll() is not None:
+                raise SystemExit(f"demo: saccade_generator exited with {gen.returncode} during the run")
+            if live and running and player.k:
+                hb.set_phase(f"gaze target {min(player.k, len(targets))} of {len(targets)} published "
+                             f"(simulated time {player.t_sim:.2f} s)")
             if node.poll() is not None:
                 raise SystemExit(f"demo: eye_dynamics exited with {node.returncode} during the run")
             errors = [line for line in node_lines if "[ERROR]" in line]
@@ -149,6 +252,8 @@ def _run(args, targets, hb):
                 raise SystemExit("demo: timed out")
         wall = time.perf_counter() - t_run
     finally:
+        if player is not None:
+            player.close()
         hb.set_phase("stopping the processes (the node finalizes its bag)")
         for p in (gen, node):
             if p is not None and p.poll() is None:
@@ -181,6 +286,11 @@ def _run(args, targets, hb):
               f"peak velocity {mv['peak_velocity_deg_s']:.0f} deg/s; peak tensions (N): {forces}")
     if not summary["movements"]:
         say("no saccade was detected in the bag")
+    if player is not None:
+        say("gaze targets (yaw, pitch deg; +left, +down) and where the eye held before the next one:")
+        for (ty, tp), (hy, hp) in player.held:
+            say(f"  target ({ty:+6.1f}, {tp:+6.1f}): held ({hy:+6.2f}, {hp:+6.2f}), "
+                f"off by {((hy - ty) ** 2 + (hp - tp) ** 2) ** 0.5:.2f} deg")
     say(f"analysis: {out / bag.stem} (plots, summary.json)")
     if failure:
         say(f"the node stopped with an error, the bag holds the run up to it: {failure}")

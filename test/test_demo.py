@@ -1,7 +1,7 @@
-"""The README's run command end to end: `make demo` as it is (eye_orbit_ros/demo.py:
-saccade_generator and eye_dynamics as separate processes through the installed executables,
-the planner's 10 deg saccade toward the nose on the calibrated set, the bag analysed); it is
-the command that recorded bags/saccade_10deg_right_coarse.mcap (docs/validation.md: 10.74 deg
+"""The README's run command end to end on the FE model: `make demo ARGS=--backend=fe`
+(eye_orbit_ros/demo.py: saccade_generator and eye_dynamics as separate processes through the
+installed executables, the planner's 10 deg saccade toward the nose on the calibrated set, the
+bag analysed); it is the command that recorded bags/saccade_10deg_right_coarse.mcap (docs/validation.md: 10.74 deg
 right in 73 ms at 382 deg/s).
 
 What the demo must do: leave one complete bag, analyse it into one saccade toward the nose
@@ -39,7 +39,8 @@ def demo_run(tmp_path_factory, warm_rest_cache):
     require_installed(INSTALLED / "eye_dynamics")
     warm_rest_cache("coarse", "calibrated")  # the processes read the rest; the demo's time-out is for the run
     out = tmp_path_factory.mktemp("demo")
-    p = subprocess.run([sys.executable, "-m", "eye_orbit_ros.demo", "--out", str(out), "--timeout", "1500"],
+    p = subprocess.run([sys.executable, "-m", "eye_orbit_ros.demo", "--backend", "fe", "--out", str(out),
+                        "--timeout", "1500"],
                        capture_output=True, text=True, timeout=1800, cwd=ROOT)
     text = p.stdout + p.stderr
     assert p.returncode == 0, text[-3000:]
