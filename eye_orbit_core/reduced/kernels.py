@@ -85,23 +85,112 @@ def _workspace():
 
 
 @_njit
+def lift_nodes(q, qv, bc, bR, bv, Vloc, u0, node_body, X, dynamic, u, v):
+    """Local node displacements u and velocities v (zero unless dynamic): basis rows for the
+    tissue, the exact pose x = c + (R - I) X, v = c' + R (w x X) for nodes body b carries."""
+    nr = q.shape[0]
+    for n in range(u.shape[0]):
+        b = node_body[n]
+        if b < 0:
+            for i in range(3):
+                su = u0[n, i]
+                sv = 0.0
+                for c in range(nr):
+                    su += Vloc[n, i, c] * q[c]
+                    sv += Vloc[n, i, c] * qv[c]
+                u[n, i] = su
+                v[n, i] = sv if dynamic else 0.0
+        else:
+            x0, x1, x2 = X[n, 0], X[n, 1], X[n, 2]
+            w0, w1, w2 = bv[b, 3], bv[b, 4], bv[b, 5]
+            wx0, wx1, wx2 = w1 * x2 - w2 * x1, w2 * x0 - w0 * x2, w0 * x1 - w1 * x0
+            for i in range(3):
+                R = bR[b]
+                u[n, i] = bc[b, i] + R[i, 0] * x0 + R[i, 1] * x1 + R[i, 2] * x2 - X[n, i]
+                v[n, i] = (bv[b, i] + R[i, 0] * wx0 + R[i, 1] * wx1 + R[i, 2] * wx2) if dynamic else 0.0
+
+
+@_njit
+def _carried_rows(bR, node_body, X, body_dof0, W):
+    """The rotation columns -R hat(X) of the projection rows of carried nodes."""
+    for n in range(W.shape[0]):
+        b = node_body[n]
+        if b >= 0:
+            d = body_dof0[b] + 3
+            R = bR[b]
+            x0, x1, x2 = X[n, 0], X[n, 1], X[n, 2]
+            for i in range(3):  # (R hat X)[i, :] = R[i] x-products: hat(X) columns
+                W[n, i, d] = -(R[i, 1] * x2 - R[i, 2] * x1)
+                W[n, i, d + 1] = -(R[i, 2] * x0 - R[i, 0] * x2)
+                W[n, i, d + 2] = -(R[i, 0] * x1 - R[i, 1] * x0)
+
+
+@_njit
+def _project_nodes(fnode, Vloc, node_body, X, bR, body_dof0, res, moments):
+    """res += W^T fnode over the local nodes: V^T f for the tissue, the force and torque
+    X x (R^T f) on the body of a carried node; moments[b] += sum_k f_k X_k^T."""
+    nr = Vloc.shape[2]
+    for n in range(fnode.shape[0]):
+        b = node_body[n]
+        f0, f1, f2 = fnode[n, 0], fnode[n, 1], fnode[n, 2]
+        if b < 0:
+            for c in range(nr):
+                res[c] += Vloc[n, 0, c] * f0 + Vloc[n, 1, c] * f1 + Vloc[n, 2, c] * f2
+        else:
+            d = body_dof0[b]
+            res[d] += f0
+            res[d + 1] += f1
+            res[d + 2] += f2
+            for i in range(3):
+                for j in range(3):
+                    moments[b, i, j] += fnode[n, i] * X[n, j]
+    for b in range(moments.shape[0]):  # torque = axial(R^T M): sum_k X_k x (R^T f_k)
+        d = body_dof0[b]
+        R, M = bR[b], moments[b]
+        Z = np.zeros((3, 3))
+        for i in range(3):
+            for j in range(3):
+                Z[i, j] = R[0, i] * M[0, j] + R[1, i] * M[1, j] + R[2, i] * M[2, j]
+        res[d + 3] += Z[2, 1] - Z[1, 2]
+        res[d + 4] += Z[0, 2] - Z[2, 0]
+        res[d + 5] += Z[1, 0] - Z[0, 1]
+
+
+@_njit
+def reduced_internal(q, qv, bc, bR, bv, Vloc, u0, node_body, X, body_dof0, dynamic, tets, dN, V0, code, params,
+                     fibre, act, nodal_vol, eta, cV, el_sel, el_w, g_ptr, g_el, gV, gcode, gparams, g_w, g_pel,
+                     want_K, u, v, fnode, W, KB, WB, K, res, moments):
+    """The sampled units' internal forces of a reduced state in one call: lift the local nodes,
+    sum the weighted element and nodal-volume forces into fnode, project them (res, moments);
+    with want_K, stage the tangents (KB, WB, rank-one group terms into K). Returns the weighted
+    stored energy."""
+    lift_nodes(q, qv, bc, bR, bv, Vloc, u0, node_body, X, dynamic, u, v)
+    if want_K:
+        _carried_rows(bR, node_body, X, body_dof0, W)
+    fnode[:, :] = 0.0
+    ne = el_sel.shape[0]
+    energy = element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, el_sel, el_w,
+                            W, KB[:ne], WB[:ne], fnode)
+    if g_w.shape[0]:
+        energy += group_family(u, tets, dN, V0, g_ptr, g_el, gV, gcode, gparams, want_K, g_w, W, g_pel, K,
+                               KB[ne:], WB[ne:], fnode)
+    _project_nodes(fnode, Vloc, node_body, X, bR, body_dof0, res, moments)
+    return energy
+
+
+@_njit
 def element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, sel, w, W,
-                   r, KB, WB, fnode):
-    """Weighted element units: r += sum w_e W_e^T f_e, fnode (local node forces, weighted) +=
-    w_e f_e; with want_K, stages w_e K_e and W_e in KB[t], WB[t] (sum_t WB[t]^T KB[t] WB[t] is
-    the projected tangent). Returns sum w_e W_e (the stored element energy)."""
-    nr = W.shape[2]
+                   KB, WB, fnode):
+    """Weighted element units: fnode (local node forces) += w_e f_e; with want_K, stages w_e K_e
+    and W_e in KB[t], WB[t] (sum_t WB[t]^T KB[t] WB[t] is the projected tangent). Returns
+    sum w_e W_e (the stored element energy)."""
     S3, S9, F, Fd, H, P, A, D, fe, Ke = _workspace()
-    g = np.empty(nr)
     zero = np.zeros(V0.shape[0])
     energy = 0.0
     for t in range(sel.shape[0]):
         e = sel[t]
         energy += w[t] * _element_unit(t, sel, u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
                                        cV, want_K, zero, fe, Ke, S3, S9, F, Fd, H, P, A, D)
-        _project_force(fe, tets, e, W, g)
-        for c in range(nr):
-            r[c] += w[t] * g[c]
         for a in range(4):
             for i in range(3):
                 fnode[tets[e, a], i] += w[t] * fe[a, i]
@@ -122,19 +211,18 @@ def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
 
 
 @_njit
-def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, sel, w, W, pel, r, K, KB, WB,
-                 fnode):
-    """Weighted nodal-volume units sel (indices into the local groups): group g has energy
+def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, w, W, pel, K, KB, WB, fnode):
+    """Weighted nodal-volume units (the local groups, weights w): group g has energy
     gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over its elements inc_el[inc_ptr[g]:inc_ptr[g+1]].
-    Each element of the groups (pel, the unique ones) is evaluated once: its volume, its
-    volume gradient and that gradient projected; the groups then only combine them. r, K and
-    fnode as in element_family; the rank-one terms go to K, the volume Hessians are staged in
+    Each element of the groups (pel, the unique ones) is evaluated once: its volume and volume
+    gradient (projected too for the tangent); the groups then only combine them. fnode as in
+    element_family; with want_K the rank-one terms go to K and the volume Hessians are staged in
     KB[t], WB[t] for pel[t]. Returns sum w_g gV U(J_g)."""
     nr = W.shape[2]
     ne = V0.shape[0]
     vol = np.zeros(ne)
     hv = np.zeros((ne, 4, 3))
-    p = np.zeros((ne, nr))
+    p = np.zeros((ne, nr)) if want_K else np.zeros((1, nr))
     coef = np.zeros(ne)
     F = np.empty((3, 3))
     H = np.empty((3, 3))
@@ -150,33 +238,34 @@ def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, s
         for a in range(4):
             for i in range(3):
                 hv[e, a, i] = q * (H[i, 0] * G[a, 0] + H[i, 1] * G[a, 1] + H[i, 2] * G[a, 2])
-        _project_force(hv[e], tets, e, W, p[e])
+        if want_K:
+            _project_force(hv[e], tets, e, W, p[e])
     gr = np.empty(nr)
     energy = 0.0
-    for t in range(sel.shape[0]):
-        g = sel[t]
+    for g in range(w.shape[0]):
         s = 0.0
         for k in range(inc_ptr[g], inc_ptr[g + 1]):
             s += vol[inc_el[k]]
         U, dU, d2U = volumetric(gcode[g], gparams[g], s / gV[g])
-        energy += w[t] * gV[g] * U
-        c = w[t] * dU
-        gr[:] = 0.0
+        energy += w[g] * gV[g] * U
+        c = w[g] * dU
         for k in range(inc_ptr[g], inc_ptr[g + 1]):
-            e = inc_el[k]
-            coef[e] += c
-            for i in range(nr):
-                gr[i] += p[e, i]
-            for a in range(4):
-                for i in range(3):
-                    fnode[tets[e, a], i] += c * hv[e, a, i]
-        for i in range(nr):
-            r[i] += c * gr[i]
+            coef[inc_el[k]] += c
         if want_K:
-            c2 = w[t] * d2U / gV[g]
+            gr[:] = 0.0
+            for k in range(inc_ptr[g], inc_ptr[g + 1]):
+                e = inc_el[k]
+                for i in range(nr):
+                    gr[i] += p[e, i]
+            c2 = w[g] * d2U / gV[g]
             for i in range(nr):
                 for j in range(nr):
                     K[i, j] += c2 * gr[i] * gr[j]
+    for t in range(pel.shape[0]):  # each element's volume gradient with the summed U' of its groups
+        e = pel[t]
+        for a in range(4):
+            for i in range(3):
+                fnode[tets[e, a], i] += coef[e] * hv[e, a, i]
     if want_K:
         # U' times the Hessian of each element's volume, with the summed coefficient of its groups
         P = np.empty((3, 3))

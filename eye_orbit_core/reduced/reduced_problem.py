@@ -178,6 +178,13 @@ class ReducedProblem:
         for i, c in enumerate(self.carried):
             d = self.body_dof0[i]
             self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
+        # what the fused kernel reads per local node: basis rows, rest values, carrying body, offset
+        self._Vloc = np.ascontiguousarray(Vn[nodes])
+        self._u0 = self.u_rest[nodes].copy()
+        self._node_body = np.ascontiguousarray(self.problem.node_body[nodes], dtype=np.int64)
+        self._X = np.ascontiguousarray(self.problem.offsets[nodes])
+        self._u, self._v, self._fnode = (np.zeros((len(nodes), 3)) for _ in range(3))
+        self._K0 = np.zeros((0, 0))
         # activations of the local elements
         self._act = []
         for idx, fn in self.problem._activations:
@@ -246,6 +253,13 @@ class ReducedProblem:
         """Local node displacement and velocity (n_local, 3); sets the carried rows of W."""
         return self.lift_local(state, dynamic, self.W)
 
+    def _body_arrays(self, state):
+        """Body centres (nb, 3), rotations (nb, 3, 3), velocities (nb, 6) for the kernels."""
+        bc = np.array([b.c for b in state.bodies]).reshape(-1, 3)
+        bR = np.array([b.R for b in state.bodies]).reshape(-1, 3, 3)
+        bv = state.v[self.r:].reshape(-1, 6)
+        return bc, bR, bv
+
     def activation_at(self, t):
         act = np.zeros(len(self.local_elements))
         for pos, fn in self._act:
@@ -259,24 +273,20 @@ class ReducedProblem:
         aM = pb.mass_damping if dynamic else 0.0
         if not dynamic:
             cM = cV = 0.0
-        u, v = self._local_fields(state, dynamic)
         res = np.zeros(self.n_dofs)
-        K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else np.zeros((0, 0))
-        fnode = np.zeros((len(self.local_nodes), 3))
-        act = self.activation_at(state.t)
-        ne = len(self.el_sel)
-        energy = kernels.element_family(u, v, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
-                                        self.nodal_vol, self.eta, float(cV), want_K, self.el_sel, self.el_w, self.W,
-                                        res, self._KB[:ne], self._WB[:ne], fnode)
-        if len(self.g_sel):
-            energy += kernels.group_family(u, self.tets, self.dN, self.V0, self.g_ptr, self.g_el, self.gV, self.gcode,
-                                           self.gparams, want_K, self.g_sel, self.g_w, self.W, self.g_pel, res, K,
-                                           self._KB[ne:], self._WB[ne:], fnode)
+        K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else self._K0
+        moments = np.zeros((self.nb, 3, 3))
+        bc, bR, bv = self._body_arrays(state)
+        energy = kernels.reduced_internal(
+            state.q, state.v[:r], bc, bR, bv, self._Vloc, self._u0, self._node_body, self._X, self.body_dof0,
+            dynamic, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, self.activation_at(state.t),
+            self.nodal_vol, self.eta, float(cV), self.el_sel, self.el_w, self.g_ptr, self.g_el, self.gV, self.gcode,
+            self.gparams, self.g_w, self.g_pel, want_K, self._u, self._v, self._fnode, self.W, self._KB, self._WB, K,
+            res, moments)
         if want_K:  # K += sum_e W_e^T (w K_e) W_e as one product: 12 (r + 6)^2 flops per element in BLAS
             np.matmul(self._KB, self._WB, out=self._YB)
             K += self._WB.reshape(-1, self.n_dofs).T @ self._YB.reshape(-1, self.n_dofs)
-        moments = [fnode[c].T @ X for c, X in zip(self.carried, self.carried_X)]
-        Rs = [bs.R for bs in state.bodies]
+        Rs = list(bR)
         if dynamic:
             motions = []
             for i, bs in enumerate(state.bodies):

@@ -1,0 +1,254 @@
+"""One reduced (ROM) time step of the coarse eye against the FE step, side by side on the same
+activation sequence (goal of the real-time node: well under 0.5 ms per 1 ms step, outputs
+included).
+
+Per 1 ms step: median and p99 of CPU time (time.process_time) and wall time, Newton iterations,
+and the ROM's split into evaluation (ReducedProblem.evaluate), linear solve (factor + resolve),
+the rest of the step (integrator and Newton bookkeeping) and outputs (gaze, angular velocity,
+the four rectus tensions from SectionForce, the path lengths from StretchWeights). The FE step
+includes its outputs too (Simulation.outputs). Gaze error: RMS and max over the steps of the
+(yaw, pitch) difference from the FE run.
+
+The ROM is the one given with --rom (a .npz of ReducedModel.save), else trained here from two
+cached FE trajectories (A and B, the schedules below; computed once per FE model hash and kept
+in the cache dir), with --energy-tol / --ecsw-tol. Sequence A is in that training set, C is not.
+numba and BLAS run one thread, as in the integrator.
+
+Run: .venv/bin/python benchmarks/bench_rom_step.py [--sequence A|B|C] [--steps N] [--rom PATH]
+     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--full-newton] [--profile]
+"""
+import argparse
+import os
+import pickle
+import statistics
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from support.machine import machine  # noqa: E402
+
+SEQUENCES = {  # step k (1 ms each) -> activations changed from the resting ones
+    "A": (50, lambda k: {"MR": 0.6, "LR": 0.0} if k < 25 else {"MR": 0.3, "LR": 0.1}),
+    "B": (35, lambda k: {"LR": 0.5, "MR": 0.0, "SR": 0.3} if k < 20 else {"LR": 0.25, "MR": 0.08, "SR": 0.15}),
+    "C": (45, lambda k: {"SR": 0.5, "IR": 0.0} if k < 20 else {"SR": 0.0, "IR": 0.4} if k < 35
+          else {"SR": 0.1, "IR": 0.2}),
+}
+TRAINING = ("A", "B")
+
+
+class Timers:
+    """CPU time accumulated by wrapped callables."""
+
+    def __init__(self):
+        self.t = {}
+
+    def wrap(self, key, fn):
+        def timed(*args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.t[key] = self.t.get(key, 0.0) + time.process_time() - t0
+        return timed
+
+    def take(self):
+        out, self.t = self.t, {}
+        return out
+
+
+def activations(sim, name, k):
+    a = dict(sim.rest_activations)
+    a.update(SEQUENCES[name][1](k))
+    return a
+
+
+def fe_run(sim, name, steps, timed=False):
+    """FE states (rest first) of a sequence; with timed, also the per-step costs."""
+    sim.reset()
+    states, cpu, wall, its, gaze = [sim.state.copy()], [], [], [], []
+    for k in range(steps):
+        sim.set_activations(activations(sim, name, k))
+        c0, w0 = time.process_time(), time.perf_counter()
+        rep = sim.step()
+        out = sim.outputs()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+        its.append(rep.iterations)
+        gaze.append(out["fick"][:2])
+        states.append(sim.state.copy())
+    return states, dict(cpu=cpu, wall=wall, iterations=its, gaze=np.array(gaze))
+
+
+def training_states(sim):
+    from eye_orbit_core.simulation import cache_dir
+    path = cache_dir() / f"bench-rom-{sim.model_hash}.pkl"
+    if path.is_file():
+        with open(path, "rb") as fh:
+            runs = pickle.load(fh)
+    else:
+        runs = {}
+        for name in TRAINING:
+            print(f"FE training run {name} ({SEQUENCES[name][0]} steps, cached in {path})", flush=True)
+            runs[name] = fe_run(sim, name, SEQUENCES[name][0])[0]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as fh:
+            pickle.dump(runs, fh)
+    states = []
+    for name in TRAINING:
+        states += runs[name] if not states else runs[name][1:]
+    return states
+
+
+def load_or_train(sim, args):
+    from eye_orbit_core import reduced
+    from eye_orbit_core.reduced.train import train
+    if args.rom:
+        rom = reduced.ReducedModel.load(args.rom)
+        h = rom.metadata.get("model_hash")
+        mine = h.get(sim.eye) if isinstance(h, dict) else h
+        if mine != sim.model_hash:
+            raise SystemExit(f"{args.rom} was trained for FE model {mine}, this is {sim.model_hash}")
+        return rom, f"file {args.rom}"
+    states = training_states(sim)
+    t0 = time.perf_counter()
+    rom = train(sim.model.problem, states, sim.rest_state, energy_tol=args.energy_tol, ecsw_tol=args.ecsw_tol,
+                ecsw_every=2, stretch_regions=sim.muscles, metadata={"model_hash": sim.model_hash})
+    return rom, (f"trained here on {'+'.join(TRAINING)} ({len(states)} states, every 2nd for ECSW) in "
+                 f"{time.perf_counter() - t0:.0f} s, energy tol {args.energy_tol:g}, ECSW tol {args.ecsw_tol:g}")
+
+
+def rom_run(sim, rom, name, steps, settings, profile=False):
+    from eye_orbit_core import reduced
+    from eye_orbit_core.gaze import fick_angles
+    from eye_orbit_core.reduced.outputs import SectionForce, region_elements
+    pb, model = sim.model.problem, sim.model
+    rp = rom.problem_for(pb)
+    ga = reduced.ReducedGeneralizedAlpha(rp, sim.rho_inf, settings, max_cuts=sim.max_cuts)
+    section = {m: SectionForce(rp, region_elements(pb, m), model._distal[m]) for m in sim.muscles}
+    stretch = {m: rom.stretch_for(rp, m) for m in sim.muscles}
+    timers = Timers()
+    rp.evaluate = timers.wrap("evaluate", rp.evaluate)
+    ga.solver.solve = timers.wrap("solve", ga.solver.solve)
+    ga.solver.resolve = timers.wrap("solve", ga.solver.resolve)
+
+    def outputs(s):
+        R = s.bodies[0].R
+        d = rp.body_dof0[0]
+        omega = R @ s.v[d + 3:d + 6]
+        tension = {m: float(np.linalg.norm(section[m](s, model.w_a(m)))) for m in sim.muscles}
+        length = {m: model.path_length0[m] * stretch[m](s) for m in sim.muscles}
+        return np.array(fick_angles(R)), omega, tension, length
+
+    sim.reset()  # the FE problem's activations drive the sampled elements
+    s = rom.rest_state()
+    rec = dict(cpu=[], wall=[], iterations=[], evaluations=[], gaze=[], split=[])
+    n_eval = [0]
+    inner = rp.evaluate
+
+    def counted(*a, **k):
+        n_eval[0] += 1
+        return inner(*a, **k)
+    rp.evaluate = counted
+    prof = None
+    if profile:
+        import cProfile
+        prof = cProfile.Profile()
+    for k in range(steps):
+        model.set_activations(activations(sim, name, k))
+        n_eval[0] = 0
+        if prof:
+            prof.enable()
+        c0, w0 = time.process_time(), time.perf_counter()
+        s = ga.advance(s, sim.dt)
+        c1 = time.process_time()
+        fick, _, _, _ = outputs(s)
+        c2 = time.process_time()
+        rec["wall"].append(time.perf_counter() - w0)
+        if prof:
+            prof.disable()
+        rec["cpu"].append(c2 - c0)
+        split = timers.take()
+        split["outputs"] = c2 - c1
+        split["rest"] = (c1 - c0) - split.get("evaluate", 0.0) - split.get("solve", 0.0)
+        rec["split"].append(split)
+        rec["iterations"].append(sum(st.iterations for _, st in ga.last_stats))
+        rec["evaluations"].append(n_eval[0])
+        rec["gaze"].append(fick[:2])
+    rec["gaze"] = np.array(rec["gaze"])
+    rec["units"] = (len(rp.el_sel), len(rp.g_sel), len(rp.local_elements))
+    rec["outputs_elements"] = sum(sec.n_elements for sec in section.values()) + sum(
+        len(sw.elements) for sw in stretch.values())
+    if prof:
+        import pstats
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(30)
+    return rec
+
+
+def ms(x):
+    return 1e3 * x
+
+
+def summary(label, rec, skip):
+    cpu, wall = np.array(rec["cpu"][skip:]), np.array(rec["wall"][skip:])
+    its = rec["iterations"][skip:]
+    return (f"{label:4s} CPU median {ms(np.median(cpu)):8.3f} ms  p99 {ms(np.percentile(cpu, 99)):8.3f} ms | "
+            f"wall median {ms(np.median(wall)):8.3f} ms  p99 {ms(np.percentile(wall, 99)):8.3f} ms | "
+            f"Newton iterations median {statistics.median(its):.0f} (mean {np.mean(its):.1f}, max {max(its)})")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sequence", default="A", choices=sorted(SEQUENCES))
+    ap.add_argument("--steps", type=int, default=None, help="default: the sequence's length")
+    ap.add_argument("--rom", default=None)
+    ap.add_argument("--energy-tol", type=float, default=1e-6)
+    ap.add_argument("--ecsw-tol", type=float, default=1e-3)
+    ap.add_argument("--full-newton", action="store_true", help="a fresh tangent every iteration")
+    ap.add_argument("--profile", action="store_true", help="cProfile of the ROM steps")
+    ap.add_argument("--skip", type=int, default=2, help="first steps left out of the statistics (JIT)")
+    args = ap.parse_args()
+
+    import numba
+    from threadpoolctl import threadpool_limits
+    numba.set_num_threads(1)
+    threadpool_limits(1)
+    from eye_orbit_core.simulation import Simulation
+    for line in machine():
+        print(line)
+    print("load average at start: %.2f %.2f %.2f" % os.getloadavg())
+    sim = Simulation("coarse")
+    rom, origin = load_or_train(sim, args)
+    steps = args.steps or SEQUENCES[args.sequence][0]
+    settings = sim._newton
+    if args.full_newton:
+        from dataclasses import replace
+        settings = replace(settings, reuse_tangent=False)
+    print(f"ROM: {rom.r} modes, {origin}")
+    print(f"Newton: {settings}")
+    print(f"sequence {args.sequence}, {steps} steps of {sim.dt * 1e3:g} ms", flush=True)
+    rom_rec = rom_run(sim, rom, args.sequence, steps, settings, args.profile)
+    _, fe_rec = fe_run(sim, args.sequence, steps, timed=True)
+    ne, ng, nl = rom_rec["units"]
+    print(f"ROM sampled units: {ne} elements + {ng} nodal-volume groups ({nl} local elements); outputs read "
+          f"{rom_rec['outputs_elements']} elements")
+    print(f"statistics over steps {args.skip}..{steps - 1}; load average at end: %.2f %.2f %.2f" % os.getloadavg())
+    print(summary("FE", fe_rec, args.skip))
+    print(summary("ROM", rom_rec, args.skip))
+    split = rom_rec["split"][args.skip:]
+    keys = ("evaluate", "solve", "rest", "outputs")
+    print("ROM CPU split, median per step: " + ", ".join(
+        f"{k} {ms(np.median([s.get(k, 0.0) for s in split])):.3f} ms" for k in keys)
+        + f"; evaluations per step median {statistics.median(rom_rec['evaluations'][args.skip:]):.0f}")
+    err = np.degrees(np.linalg.norm(rom_rec["gaze"] - fe_rec["gaze"], axis=1))
+    span = np.degrees(np.ptp(fe_rec["gaze"], axis=0))
+    print(f"ROM gaze error against the FE: RMS {np.sqrt(np.mean(err ** 2)):.4f} deg, max {err.max():.4f} deg "
+          f"(FE yaw range {span[0]:.2f} deg, pitch range {span[1]:.2f} deg)")
+    print(f"ROM speed-up (CPU median): {np.median(fe_rec['cpu'][args.skip:]) / np.median(rom_rec['cpu'][args.skip:]):.0f}x")
+
+
+if __name__ == "__main__":
+    main()
