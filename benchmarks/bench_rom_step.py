@@ -15,7 +15,7 @@ in the cache dir), with --energy-tol / --ecsw-tol. Sequence A is in that trainin
 numba and BLAS run one thread, as in the integrator.
 
 Run: .venv/bin/python benchmarks/bench_rom_step.py [--sequence A|B|C] [--steps N] [--rom PATH]
-     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--full-newton] [--profile]
+     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--variants realtime,simulation,full] [--profile] [--rom-only]
 """
 import argparse
 import os
@@ -121,17 +121,25 @@ def load_or_train(sim, args):
                  f"{time.perf_counter() - t0:.0f} s, energy tol {args.energy_tol:g}, ECSW tol {args.ecsw_tol:g}")
 
 
-def rom_run(sim, rom, name, steps, settings, profile=False):
+def rom_run(sim, rom, name, steps, settings, profile=False, exact_tangent=False):
     from eye_orbit_core import reduced
     from eye_orbit_core.gaze import fick_angles
     from eye_orbit_core.reduced.outputs import SectionForce, region_elements
     pb, model = sim.model.problem, sim.model
     rp = rom.problem_for(pb)
+    rp.volume_hessian = exact_tangent
     ga = reduced.ReducedGeneralizedAlpha(rp, sim.rho_inf, settings, max_cuts=sim.max_cuts)
     section = {m: SectionForce(rp, region_elements(pb, m), model._distal[m]) for m in sim.muscles}
     stretch = {m: rom.stretch_for(rp, m) for m in sim.muscles}
     timers = Timers()
-    rp.evaluate = timers.wrap("evaluate", rp.evaluate)
+    force_only, with_tangent = timers.wrap("evaluate", rp.evaluate), timers.wrap("tangent", rp.evaluate)
+    n_eval = {"evaluate": 0, "tangent": 0}
+
+    def evaluate(*a, **k):
+        key = "tangent" if k.get("want_K", True) else "evaluate"
+        n_eval[key] += 1
+        return (with_tangent if key == "tangent" else force_only)(*a, **k)
+    rp.evaluate = evaluate
     ga.solver.solve = timers.wrap("solve", ga.solver.solve)
     ga.solver.resolve = timers.wrap("solve", ga.solver.resolve)
 
@@ -145,21 +153,14 @@ def rom_run(sim, rom, name, steps, settings, profile=False):
 
     sim.reset()  # the FE problem's activations drive the sampled elements
     s = rom.rest_state()
-    rec = dict(cpu=[], wall=[], iterations=[], evaluations=[], gaze=[], split=[])
-    n_eval = [0]
-    inner = rp.evaluate
-
-    def counted(*a, **k):
-        n_eval[0] += 1
-        return inner(*a, **k)
-    rp.evaluate = counted
+    rec = dict(cpu=[], wall=[], iterations=[], evaluations=[], tangents=[], gaze=[], split=[])
     prof = None
     if profile:
         import cProfile
         prof = cProfile.Profile()
     for k in range(steps):
         model.set_activations(activations(sim, name, k))
-        n_eval[0] = 0
+        n_eval.update(evaluate=0, tangent=0)
         if prof:
             prof.enable()
         c0, w0 = time.process_time(), time.perf_counter()
@@ -173,10 +174,11 @@ def rom_run(sim, rom, name, steps, settings, profile=False):
         rec["cpu"].append(c2 - c0)
         split = timers.take()
         split["outputs"] = c2 - c1
-        split["rest"] = (c1 - c0) - split.get("evaluate", 0.0) - split.get("solve", 0.0)
+        split["rest"] = (c1 - c0) - sum(split.get(k, 0.0) for k in ("evaluate", "tangent", "solve"))
         rec["split"].append(split)
         rec["iterations"].append(sum(st.iterations for _, st in ga.last_stats))
-        rec["evaluations"].append(n_eval[0])
+        rec["evaluations"].append(n_eval["evaluate"])
+        rec["tangents"].append(n_eval["tangent"])
         rec["gaze"].append(fick[:2])
     rec["gaze"] = np.array(rec["gaze"])
     rec["units"] = (len(rp.el_sel), len(rp.g_sel), len(rp.local_elements))
@@ -184,7 +186,7 @@ def rom_run(sim, rom, name, steps, settings, profile=False):
         len(sw.elements) for sw in stretch.values())
     if prof:
         import pstats
-        pstats.Stats(prof).sort_stats("cumulative").print_stats(30)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(25)
     return rec
 
 
@@ -207,8 +209,13 @@ def main():
     ap.add_argument("--rom", default=None)
     ap.add_argument("--energy-tol", type=float, default=1e-6)
     ap.add_argument("--ecsw-tol", type=float, default=1e-3)
-    ap.add_argument("--full-newton", action="store_true", help="a fresh tangent every iteration")
+    ap.add_argument("--variants", default="realtime,simulation",
+                    help="comma-separated ROM configurations, each stepped on the sequence: realtime "
+                         "(reduced.integrator.REALTIME_NEWTON, tangent without the groups' volume Hessians), "
+                         "simulation (the FE Simulation's Newton settings, exact tangent), full (simulation "
+                         "without tangent reuse)")
     ap.add_argument("--profile", action="store_true", help="cProfile of the ROM steps")
+    ap.add_argument("--rom-only", action="store_true", help="skip the FE run (development; no comparison)")
     ap.add_argument("--skip", type=int, default=2, help="first steps left out of the statistics (JIT)")
     args = ap.parse_args()
 
@@ -223,31 +230,51 @@ def main():
     sim = Simulation("coarse")
     rom, origin = load_or_train(sim, args)
     steps = args.steps or SEQUENCES[args.sequence][0]
-    settings = sim._newton
-    if args.full_newton:
-        from dataclasses import replace
-        settings = replace(settings, reuse_tangent=False)
+    from dataclasses import replace
+    from eye_orbit_core.reduced.integrator import REALTIME_NEWTON
+    configs = {"realtime": (REALTIME_NEWTON, False), "simulation": (sim._newton, True),
+               "full": (replace(sim._newton, reuse_tangent=False), True)}
+    variants = args.variants.split(",")
+    for v in variants:
+        if v not in configs:
+            raise SystemExit(f"unknown variant {v!r}; choose from {sorted(configs)}")
     print(f"ROM: {rom.r} modes, {origin}")
-    print(f"Newton: {settings}")
+    print(f"FE Newton (Simulation's): {sim._newton}")
     print(f"sequence {args.sequence}, {steps} steps of {sim.dt * 1e3:g} ms", flush=True)
-    rom_rec = rom_run(sim, rom, args.sequence, steps, settings, args.profile)
-    _, fe_rec = fe_run(sim, args.sequence, steps, timed=True)
-    ne, ng, nl = rom_rec["units"]
+    recs = {}
+    for v in variants:
+        settings, exact = configs[v]
+        recs[v] = rom_run(sim, rom, args.sequence, steps, settings, args.profile, exact)
+    fe_rec = None if args.rom_only else fe_run(sim, args.sequence, steps, timed=True)[1]
+    ne, ng, nl = recs[variants[0]]["units"]
     print(f"ROM sampled units: {ne} elements + {ng} nodal-volume groups ({nl} local elements); outputs read "
-          f"{rom_rec['outputs_elements']} elements")
+          f"{recs[variants[0]]['outputs_elements']} elements")
     print(f"statistics over steps {args.skip}..{steps - 1}; load average at end: %.2f %.2f %.2f" % os.getloadavg())
-    print(summary("FE", fe_rec, args.skip))
-    print(summary("ROM", rom_rec, args.skip))
-    split = rom_rec["split"][args.skip:]
-    keys = ("evaluate", "solve", "rest", "outputs")
-    print("ROM CPU split, median per step: " + ", ".join(
-        f"{k} {ms(np.median([s.get(k, 0.0) for s in split])):.3f} ms" for k in keys)
-        + f"; evaluations per step median {statistics.median(rom_rec['evaluations'][args.skip:]):.0f}")
-    err = np.degrees(np.linalg.norm(rom_rec["gaze"] - fe_rec["gaze"], axis=1))
-    span = np.degrees(np.ptp(fe_rec["gaze"], axis=0))
-    print(f"ROM gaze error against the FE: RMS {np.sqrt(np.mean(err ** 2)):.4f} deg, max {err.max():.4f} deg "
-          f"(FE yaw range {span[0]:.2f} deg, pitch range {span[1]:.2f} deg)")
-    print(f"ROM speed-up (CPU median): {np.median(fe_rec['cpu'][args.skip:]) / np.median(rom_rec['cpu'][args.skip:]):.0f}x")
+    if fe_rec:
+        print(summary("FE", fe_rec, args.skip))
+    for v in variants:
+        settings, exact = configs[v]
+        rom_rec = recs[v]
+        print(f"ROM {v}: {settings}, {'exact tangent' if exact else 'tangent without the groups volume Hessians'}")
+        print(summary("ROM", rom_rec, args.skip))
+        split = rom_rec["split"][args.skip:]
+        keys = ("evaluate", "tangent", "solve", "rest", "outputs")
+        print("    CPU split, mean per step: " + ", ".join(
+            f"{k} {ms(np.mean([s.get(k, 0.0) for s in split])):.3f} ms" for k in keys)
+            + " (evaluate: residual only; tangent: residual and tangent)")
+        print(f"    evaluations per step: residual only mean {np.mean(rom_rec['evaluations'][args.skip:]):.2f}, "
+              f"with tangent mean {np.mean(rom_rec['tangents'][args.skip:]):.2f}")
+        if fe_rec:
+            err = np.degrees(np.linalg.norm(rom_rec["gaze"] - fe_rec["gaze"], axis=1))
+            print(f"    gaze error against the FE: RMS {np.sqrt(np.mean(err ** 2)):.4f} deg, max {err.max():.4f} deg; "
+                  f"speed-up (CPU median) {np.median(fe_rec['cpu'][args.skip:]) / np.median(rom_rec['cpu'][args.skip:]):.0f}x")
+    if len(variants) > 1:
+        g0 = recs[variants[0]]["gaze"]
+        for v in variants[1:]:
+            print(f"gaze difference {variants[0]} - {v}: max {np.degrees(np.abs(g0 - recs[v]['gaze']).max()):.2e} deg")
+    if fe_rec:
+        span = np.degrees(np.ptp(fe_rec["gaze"], axis=0))
+        print(f"FE yaw range {span[0]:.2f} deg, pitch range {span[1]:.2f} deg")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from the mesh once:
 FE's inertial residual, its mass tangent T^T M T and kinetic energy to round-off, whatever
 the rotation.
 """
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
@@ -75,7 +76,12 @@ class ReducedInertia:
                 self.S1[i, j] = Xi.T @ (Mij @ np.ones(len(bj.nodes)))
                 self.S2[i, j] = Xj.T @ (Mij.T @ np.ones(len(bi.nodes)))
                 self.J[i, j] = Xi.T @ (Mij @ Xj)
-        self.D9 = [D.reshape(r, 9) for D in self.D]
+        self._stack()
+
+    def _stack(self):
+        self.D9 = [D.reshape(self.r, 9) for D in self.D]
+        self._B = np.ascontiguousarray(np.array(self.B).reshape(self.nb, self.r, 3))
+        self._D9 = np.ascontiguousarray(np.array(self.D).reshape(self.nb, self.r, 9))
 
     def arrays(self):
         """The projected mass as named arrays (what a ReducedModel file keeps)."""
@@ -89,37 +95,16 @@ class ReducedInertia:
         self.Mr, self.m, self.S1, self.S2, self.J = (np.asarray(arrays[k], float) for k in ("Mr", "m", "S1", "S2", "J"))
         self.r, self.nb = self.Mr.shape[0], self.m.shape[0]
         self.B, self.D = list(np.asarray(arrays["B"], float)), list(np.asarray(arrays["D"], float))
-        self.D9 = [D.reshape(self.r, 9) for D in self.D]
+        self._stack()
         return self
 
-    @staticmethod
-    def body_motion(R, V, W, Vd, Wd, aM):
-        """(E, R G, R hat W): what a carried node's (acceleration + aM velocity) and velocity
-        are made of, x'' + aM x' = E + (R G) X, x' = V + (R hat W) X."""
-        hW = hat(W)
-        G = hat(Wd + aM * W) + hW @ hW
-        return Vd + aM * V, R @ G, R @ hW
-
-    def forces(self, qe, Rs, motions, out, moments):
+    def forces(self, qe, bR, bv, bvd, aM, out, moments):
         """Inertial forces: out[:r] += tissue rows, out[r + 6 i:] += body i rows; moments[i] +=
         sum_k f_k X_k^T over the body's carried nodes (for its geometric stiffness).
-        qe = q'' + aM q'; motions[i] = body_motion(...) of body i."""
-        r = self.r
-        out[:r] += self.Mr @ qe
-        for j, (E, RG, _) in enumerate(motions):
-            out[:r] += self.B[j] @ E + self.D9[j] @ RG.ravel()
-        for i in range(self.nb):
-            d = r + 6 * i
-            Ri = Rs[i]
-            Y = (qe @ self.D9[i]).reshape(3, 3)  # sum_k (M_kf V qe)_k (x) X_k
-            out[d:d + 3] += self.B[i].T @ qe
-            out[d + 3:d + 6] += axial(Ri.T @ Y)
-            moments[i] += Y
-            for j, (E, RG, _) in enumerate(motions):
-                RGJ = RG @ self.J[i, j].T
-                out[d:d + 3] += self.m[i, j] * E + RG @ self.S2[i, j]
-                out[d + 3:d + 6] += hat(self.S1[i, j]) @ (Ri.T @ E) + axial(Ri.T @ RGJ)
-                moments[i] += np.outer(E, self.S1[i, j]) + RGJ
+        qe = q'' + aM q'; bR (nb, 3, 3) rotations, bv and bvd (nb, 6) the bodies' velocities
+        and their rates (centre, body-frame angular)."""
+        _inertial_forces(qe, bR, bv, bvd, aM, self.Mr, self._B, self._D9, self.m, self.S1, self.S2, self.J, out,
+                         moments)
 
     def tangent(self, Rs, scale, K):
         """K += scale W^T T^T M T W (the FE's mass tangent, reduced)."""
@@ -144,7 +129,7 @@ class ReducedInertia:
 
     def kinetic_energy(self, qdot, Vs, motions):
         """1/2 v^T M v of the tissue and carried nodes (the bodies' own inertia excluded).
-        Vs[i]: centre velocity of body i; motions as in forces (uses R hat W)."""
+        Vs[i]: centre velocity of body i; motions[i][2] = R hat W of body i."""
         ke = 0.5 * qdot @ self.Mr @ qdot
         for j, (_, _, RW) in enumerate(motions):
             ke += qdot @ (self.B[j] @ Vs[j] + self.D9[j] @ RW.ravel())
@@ -153,3 +138,68 @@ class ReducedInertia:
                 ke += 0.5 * (self.m[i, j] * Vs[i] @ Vs[j] + Vs[i] @ RWj @ self.S2[i, j]
                              + (RWi @ self.S1[i, j]) @ Vs[j] + np.sum((RWi.T @ RWj) * self.J[i, j]))
         return float(ke)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _inertial_forces(qe, bR, bv, bvd, aM, Mr, B, D9, m, S1, S2, J, out, moments):
+    """ReducedInertia.forces in one call. A carried node's acceleration (+ aM velocity) is
+    E_j + (R G)_j X with E = c'' + aM c', G = hat(W' + aM W) + hat(W)^2."""
+    r, nbod = qe.shape[0], bR.shape[0]
+    E = np.empty((nbod, 3))
+    RG = np.empty((nbod, 3, 3))
+    for j in range(nbod):
+        w = bv[j, 3:]
+        G = np.zeros((3, 3))
+        ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+        for a in range(3):
+            E[j, a] = bvd[j, a] + aM * bv[j, a]
+            for b in range(3):
+                G[a, b] = w[a] * w[b] - (ww if a == b else 0.0)  # hat(w)^2 = w w^T - |w|^2 I
+        z = bvd[j, 3:] + aM * w
+        G[0, 1] -= z[2]
+        G[0, 2] += z[1]
+        G[1, 2] -= z[0]
+        G[1, 0] += z[2]
+        G[2, 0] -= z[1]
+        G[2, 1] += z[0]
+        RG[j] = bR[j] @ G
+    for c in range(r):
+        s = 0.0
+        for k in range(r):
+            s += Mr[c, k] * qe[k]
+        for j in range(nbod):
+            for a in range(3):
+                s += B[j, c, a] * E[j, a]
+                for b in range(3):
+                    s += D9[j, c, 3 * a + b] * RG[j, a, b]
+        out[c] += s
+    Y = np.empty((3, 3))
+    Z = np.empty((3, 3))
+    for i in range(nbod):
+        d = r + 6 * i
+        Ri = bR[i]
+        Y[:, :] = 0.0  # sum_k (M_kf V qe)_k (x) X_k, plus the carried nodes' own inertia moments
+        for c in range(r):
+            for a in range(3):
+                out[d + a] += B[i, c, a] * qe[c]
+                for b in range(3):
+                    Y[a, b] += qe[c] * D9[i, c, 3 * a + b]
+        for j in range(nbod):
+            for a in range(3):
+                out[d + a] += m[i, j] * E[j, a]
+                for b in range(3):
+                    out[d + a] += RG[j, a, b] * S2[i, j, b]
+                    # + E (x) S1 + RG J^T (whose torque axial(R^T E S1^T) is S1 x R^T E)
+                    y = E[j, a] * S1[i, j, b]
+                    for k in range(3):
+                        y += RG[j, a, k] * J[i, j, b, k]
+                    Y[a, b] += y
+        for a in range(3):  # the torque of everything in Y: axial(R^T Y)
+            for b in range(3):
+                Z[a, b] = Ri[0, a] * Y[0, b] + Ri[1, a] * Y[1, b] + Ri[2, a] * Y[2, b]
+        out[d + 3] += Z[2, 1] - Z[1, 2]
+        out[d + 4] += Z[0, 2] - Z[2, 0]
+        out[d + 5] += Z[1, 0] - Z[0, 1]
+        for a in range(3):
+            for b in range(3):
+                moments[i, a, b] += Y[a, b]

@@ -4,9 +4,17 @@ bodies, same Newton, step cuts and tangent reuse), with a dense solver for its r
 import numpy as np
 import scipy.linalg as sla
 
-from ..integrators import GeneralizedAlpha
+from ..integrators import GeneralizedAlpha, NewtonSettings
 
 SHIFT_LEVELS = (0.0, 1e-3, 1e-2, 1e-1, 1.0)  # as linear.SHIFT_LEVELS: K + s diag(|K|)
+
+# Newton settings for stepping a reduced model in real time (docs/rom.md, "Online cost"). The
+# factorization of the (r + 6)^2 tangent is free but its evaluation is not, and an iteration
+# costs one residual evaluation: refactor as soon as an iteration reduces the residual by less
+# than 10x. rtol and increment_tol 1e-5 move the coarse eye's gaze by less than 1e-6 deg from a
+# 1e-10 solve, six orders of magnitude below the reduced model's own error against the FE.
+REALTIME_NEWTON = NewtonSettings(rtol=1e-5, increment_tol=1e-5, reuse_tangent=True, reuse_ratio=0.1,
+                                 shift_indefinite=True, max_iterations=40)
 
 
 class DenseSymmetricSolver:
@@ -56,3 +64,7 @@ class ReducedGeneralizedAlpha(GeneralizedAlpha):
     def __init__(self, reduced_problem, rho_inf=0.8, settings=None, max_cuts=4):
         super().__init__(reduced_problem, rho_inf, settings, max_cuts)
         self.solver = DenseSymmetricSolver(self.settings.shift_indefinite)
+
+    def _step(self, base, h):
+        with self.problem.holding_time(base.t + h):  # activations and loads at t_n+1, once per step
+            return super()._step(base, h)

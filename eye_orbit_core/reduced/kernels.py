@@ -159,11 +159,11 @@ def _project_nodes(fnode, Vloc, node_body, X, bR, body_dof0, res, moments):
 @_njit
 def reduced_internal(q, qv, bc, bR, bv, Vloc, u0, node_body, X, body_dof0, dynamic, tets, dN, V0, code, params,
                      fibre, act, nodal_vol, eta, cV, el_sel, el_w, g_ptr, g_el, gV, gcode, gparams, g_w, g_pel,
-                     want_K, u, v, fnode, W, KB, WB, K, res, moments):
+                     want_K, volume_hessian, u, v, fnode, W, KB, WB, K, res, moments):
     """The sampled units' internal forces of a reduced state in one call: lift the local nodes,
     sum the weighted element and nodal-volume forces into fnode, project them (res, moments);
-    with want_K, stage the tangents (KB, WB, rank-one group terms into K). Returns the weighted
-    stored energy."""
+    with want_K, stage the tangents (KB, WB, rank-one group terms into K; the groups' volume
+    Hessians only with volume_hessian). Returns the weighted stored energy."""
     lift_nodes(q, qv, bc, bR, bv, Vloc, u0, node_body, X, dynamic, u, v)
     if want_K:
         _carried_rows(bR, node_body, X, body_dof0, W)
@@ -172,8 +172,8 @@ def reduced_internal(q, qv, bc, bR, bv, Vloc, u0, node_body, X, body_dof0, dynam
     energy = element_family(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cV, want_K, el_sel, el_w,
                             W, KB[:ne], WB[:ne], fnode)
     if g_w.shape[0]:
-        energy += group_family(u, tets, dN, V0, g_ptr, g_el, gV, gcode, gparams, want_K, g_w, W, g_pel, K,
-                               KB[ne:], WB[ne:], fnode)
+        energy += group_family(u, tets, dN, V0, g_ptr, g_el, gV, gcode, gparams, want_K, volume_hessian, g_w, W,
+                               g_pel, K, KB[ne:], WB[ne:], fnode)
     _project_nodes(fnode, Vloc, node_body, X, bR, body_dof0, res, moments)
     return energy
 
@@ -211,13 +211,14 @@ def element_contributions(u, v, tets, dN, V0, code, params, fibre, act, nodal_vo
 
 
 @_njit
-def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, w, W, pel, K, KB, WB, fnode):
+def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, volume_hessian, w, W, pel, K, KB, WB,
+                 fnode):
     """Weighted nodal-volume units (the local groups, weights w): group g has energy
     gV U(J_g), J_g = sum_e (V_e/4) det F_e / gV over its elements inc_el[inc_ptr[g]:inc_ptr[g+1]].
     Each element of the groups (pel, the unique ones) is evaluated once: its volume and volume
     gradient (projected too for the tangent); the groups then only combine them. fnode as in
     element_family; with want_K the rank-one terms go to K and the volume Hessians are staged in
-    KB[t], WB[t] for pel[t]. Returns sum w_g gV U(J_g)."""
+    KB[t], WB[t] for pel[t] (with volume_hessian). Returns sum w_g gV U(J_g)."""
     nr = W.shape[2]
     ne = V0.shape[0]
     vol = np.zeros(ne)
@@ -266,7 +267,7 @@ def group_family(u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, want_K, w
         for a in range(4):
             for i in range(3):
                 fnode[tets[e, a], i] += coef[e] * hv[e, a, i]
-    if want_K:
+    if want_K and volume_hessian:
         # U' times the Hessian of each element's volume, with the summed coefficient of its groups
         P = np.empty((3, 3))
         A = np.empty((9, 9))
@@ -339,14 +340,17 @@ def section_force(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, 
     ng = gV.shape[0]
     dU = np.zeros(ng)
     F = np.empty((3, 3))
+    vol = np.full(V0.shape[0], np.nan)  # each patch element's V_e det F_e / 4, once (patches overlap)
     for g in range(ng):
         s = 0.0
         for t in range(g_ptr[g], g_ptr[g + 1]):
             e = g_el[t]
-            _gradient_into(u, tets, e, dN[e], F)
-            for i in range(3):
-                F[i, i] += 1.0
-            s += 0.25 * V0[e] * det3(F)
+            if vol[e] != vol[e]:
+                _gradient_into(u, tets, e, dN[e], F)
+                for i in range(3):
+                    F[i, i] += 1.0
+                vol[e] = 0.25 * V0[e] * det3(F)
+            s += vol[e]
         dU[g] = volumetric(gcode[g], gparams[g], s / gV[g])[1]
     pbar = np.zeros(V0.shape[0])
     zero = np.zeros(V0.shape[0])

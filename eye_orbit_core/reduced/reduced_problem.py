@@ -6,6 +6,7 @@ as in ``Problem``. It offers what ``integrators.newton`` and ``GeneralizedAlpha`
 problem (evaluate, displace, apply_dirichlet, matrix, length_scale), so the reduced system
 is stepped by the same generalized-alpha and Newton as the FE (``integrator``).
 """
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,11 +103,16 @@ def basis_node_field(problem, V):
 
 
 class ReducedProblem:
-    def __init__(self, problem, V, u_rest, sampling=None, inertia=None):
+    def __init__(self, problem, V, u_rest, sampling=None, inertia=None, volume_hessian=True):
         """problem: the FE Problem; V: (n_free, r) orthonormal basis of the free components;
         u_rest: (n, 3) node displacement the tissue is expanded about (it carries the
         prescribed values, which must be constants); sampling: Sampling (default: all units);
-        inertia: a ReducedInertia already projected for V (default: project it now)."""
+        inertia: a ReducedInertia already projected for V (default: project it now);
+        volume_hessian: the tangent includes U'(J_g) times the Hessian of each nodal-volume
+        group's volume (the exact tangent, default). Without it the tangent keeps the groups'
+        rank-one U'' term only, and a tangent evaluation costs a fraction: on the coarse eye
+        Newton converges as fast (docs/rom.md, "Online cost"), on the strongly loaded test
+        block it does not. The residual is exact either way. Can be changed on an instance."""
         self.problem = problem.finalize()
         if problem._body_elements:
             # the body loads below are a copy of Problem's, made before body elements existed
@@ -135,6 +141,8 @@ class ReducedProblem:
         self.inertia = inertia if inertia is not None else ReducedInertia(problem, Vn)
         if self.inertia.Mr.shape != (self.r, self.r) or self.inertia.nb != self.nb:
             raise ValueError("the projected mass does not belong to this basis and these bodies")
+        self._held = None
+        self.volume_hessian = bool(volume_hessian)
         self._build_local(Vn)
         self._build_loads(Vn)
 
@@ -260,11 +268,33 @@ class ReducedProblem:
         bv = state.v[self.r:].reshape(-1, 6)
         return bc, bR, bv
 
+    @contextmanager
+    def holding_time(self, t):
+        """Within the block (one time step's Newton solve) the activations and loads at t are
+        evaluated once: they are functions of time, and the step evaluates its residual at
+        the same t many times."""
+        self._held = (t, {})
+        try:
+            yield self
+        finally:
+            self._held = None
+
+    def _once(self, key, t, compute):
+        """compute(), or its value from earlier in the held time step."""
+        if self._held is None or self._held[0] != t:
+            return compute()
+        cache = self._held[1]
+        if key not in cache:
+            cache[key] = compute()
+        return cache[key]
+
     def activation_at(self, t):
-        act = np.zeros(len(self.local_elements))
-        for pos, fn in self._act:
-            act[pos] = fn(t)
-        return act
+        def compute():
+            act = np.zeros(len(self.local_elements))
+            for pos, fn in self._act:
+                act[pos] = fn(t)
+            return act
+        return self._once("activation", t, compute)
 
     def evaluate(self, state, cM=0.0, cV=0.0, dynamic=True, want_K=True):
         """Reduced residual r = W^T (f_int + inertia + damping - f_ext) + body terms and its
@@ -281,19 +311,17 @@ class ReducedProblem:
             state.q, state.v[:r], bc, bR, bv, self._Vloc, self._u0, self._node_body, self._X, self.body_dof0,
             dynamic, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, self.activation_at(state.t),
             self.nodal_vol, self.eta, float(cV), self.el_sel, self.el_w, self.g_ptr, self.g_el, self.gV, self.gcode,
-            self.gparams, self.g_w, self.g_pel, want_K, self._u, self._v, self._fnode, self.W, self._KB, self._WB, K,
+            self.gparams, self.g_w, self.g_pel, want_K, self.volume_hessian, self._u, self._v, self._fnode, self.W, self._KB, self._WB, K,
             res, moments)
         if want_K:  # K += sum_e W_e^T (w K_e) W_e as one product: 12 (r + 6)^2 flops per element in BLAS
-            np.matmul(self._KB, self._WB, out=self._YB)
-            K += self._WB.reshape(-1, self.n_dofs).T @ self._YB.reshape(-1, self.n_dofs)
+            n = len(self._KB) if self.volume_hessian else len(self.el_sel)
+            KB, WB, YB = self._KB[:n], self._WB[:n], self._YB[:n]
+            np.matmul(KB, WB, out=YB)
+            K += WB.reshape(-1, self.n_dofs).T @ YB.reshape(-1, self.n_dofs)
         Rs = list(bR)
         if dynamic:
-            motions = []
-            for i, bs in enumerate(state.bodies):
-                d = self.body_dof0[i]
-                motions.append(ReducedInertia.body_motion(bs.R, state.v[d:d + 3], state.v[d + 3:d + 6],
-                                                          state.vdot[d:d + 3], state.vdot[d + 3:d + 6], aM))
-            self.inertia.forces(state.vdot[:r] + aM * state.v[:r], Rs, motions, res, moments)
+            bvd = state.vdot[r:].reshape(-1, 6)
+            self.inertia.forces(state.vdot[:r] + aM * state.v[:r], bR, bv, bvd, aM, res, moments)
             if want_K:
                 self.inertia.tangent(Rs, cM + aM * cV, K)
         scale = res.copy()
@@ -305,8 +333,8 @@ class ReducedProblem:
     def _external(self, state, Rs, res, moments):
         """res -= W^T f_ext of the dead node loads; moments -= their moments on carried nodes."""
         r = self.r
-        for nodes, w, fn, Vrows, body, X in self._loads:
-            F = np.broadcast_to(fn(state.t), (len(nodes), 3))
+        for k, (nodes, w, fn, Vrows, body, X) in enumerate(self._loads):
+            F = np.broadcast_to(self._once(("load", k), state.t, lambda: fn(state.t)), (len(nodes), 3))  # noqa: B023
             if w is not None:
                 F = w[:, None] * F
             res[:r] -= np.einsum("nic,ni->c", Vrows, F)
@@ -334,18 +362,18 @@ class ReducedProblem:
         res[d:d + 3] -= b.mass * pb.gravity
         Rt = bs.R.T
         G = np.zeros((3, 3))
-        for bi, fn, off in pb._body_forces:
+        for k, (bi, fn, off) in enumerate(pb._body_forces):
             if bi != i:
                 continue
-            F = fn(t)
+            F = self._once(("body force", k), t, lambda: np.asarray(fn(t), float))  # noqa: B023
             res[d:d + 3] -= F
             if off is not None:
                 g = Rt @ F
                 res[d + 3:d + 6] -= np.cross(off, g)
                 G -= 0.5 * (np.outer(g, off) + np.outer(off, g)) - np.dot(g, off) * np.eye(3)
-        for bi, fn in pb._body_torques:
+        for k, (bi, fn) in enumerate(pb._body_torques):
             if bi == i:
-                res[d + 3:d + 6] -= Rt @ fn(t)
+                res[d + 3:d + 6] -= Rt @ self._once(("body torque", k), t, lambda: np.asarray(fn(t), float))  # noqa: B023
         k_s = pb._body_springs.get(i, np.zeros(3))
         res[d:d + 3] += k_s * bs.c
         if not want_K:
