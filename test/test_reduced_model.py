@@ -306,3 +306,60 @@ def test_body_elements_are_refused_not_ignored():
     V = np.linalg.qr(np.random.default_rng(1).standard_normal((problem.n_free, 2)))[0]
     with pytest.raises(NotImplementedError, match="body elements"):
         ReducedProblem(problem, V, np.zeros((mesh.nodes.shape[0], 3)))
+
+
+def test_tangent_without_volume_hessians_drops_only_the_pressure_term(rng):
+    """volume_hessian=False leaves the residual as it is and drops sum_g U'(J_g) grad^2(V_g J_g)
+    from the tangent. Checked along a random tissue direction d: d^T (K_exact - K_lean) d equals
+    sum_g U'_g times the second derivative of V_g J_g along d, which a central difference gives
+    exactly (an element's volume is cubic in its node displacements)."""
+    from eye_orbit_core.material_kernels import volumetric
+    pb = block()
+    V = np.eye(pb.n_free)
+    exact = ReducedProblem(pb, V, np.zeros((pb.mesh.n_nodes, 3)))
+    lean = ReducedProblem(pb, V, np.zeros((pb.mesh.n_nodes, 3)), volume_hessian=False)
+    s = exact.reduce(moved_state(pb, rng))
+    r0, K0, _ = exact.evaluate(s, 3e5, 600.0)
+    r1, K1, _ = lean.evaluate(s, 3e5, 600.0)
+    assert np.array_equal(r0, r1)
+    asm = pb.assembler
+
+    def group_volumes(q):
+        t = s.copy()
+        t.q = q
+        u = exact.lift(t).u
+        F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
+        vol = 0.25 * asm.V0 * np.linalg.det(F)
+        return np.array([vol[exact.g_el[exact.g_ptr[g]:exact.g_ptr[g + 1]]].sum() for g in range(len(exact.gV))])
+
+    d = rng.standard_normal(exact.r)
+    vj = group_volumes(s.q)
+    dU = np.array([volumetric(exact.gcode[g], exact.gparams[g], vj[g] / exact.gV[g])[1] for g in range(len(vj))])
+    eps = 1e-4
+    second = (group_volumes(s.q + eps * d) - 2 * vj + group_volumes(s.q - eps * d)) / eps ** 2
+    expected = dU @ second
+    got = d @ (K0 - K1)[:exact.r, :exact.r] @ d
+    assert abs(expected) > 1e-6 * abs(d @ K0[:exact.r, :exact.r] @ d), "the dropped term should not be negligible here"
+    assert abs(got - expected) <= 1e-6 * abs(expected), (got, expected)
+
+
+def test_held_time_serves_activations_once_per_step_and_only_for_that_time():
+    """Inside holding_time(t) the activations at t are evaluated once (what a step's Newton
+    iterations share); another time, or the same time outside the block, is evaluated anew."""
+    pb = block()
+    calls = []
+    pb.set_activation("muscle", lambda t: calls.append(t) or 0.1 + 10.0 * t)
+    rp = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
+    s = rp.reduce(pb.initial_state(0.002))
+    outside = rp.evaluate(s, want_K=False)[0]
+    with rp.holding_time(0.002):
+        n = len(calls)
+        inside = [rp.evaluate(s, want_K=False)[0] for _ in range(3)]
+        assert len(calls) == n + 1
+        later = s.copy()
+        later.t = 0.003
+        moved_on = rp.evaluate(later, want_K=False)[0]
+        assert len(calls) == n + 2 and not np.array_equal(moved_on, outside)
+    assert all(np.array_equal(r, outside) for r in inside)
+    rp.evaluate(s, want_K=False)
+    assert len(calls) == n + 3
