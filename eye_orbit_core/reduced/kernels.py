@@ -331,12 +331,34 @@ def _group_unit_force(g, u, tets, dN, V0, inc_ptr, inc_el, gV, gcode, gparams, W
 
 
 @_njit
-def section_force(u, v, tets, dN, V0, code, params, fibre, act, nodal_vol, eta, cut, corner_g, g_ptr, g_el, gV,
-                  gcode, gparams, distal):
+def stretch_mean(q, bc, bR, Vloc, u0, node_body, X, tets, dN, fibre, wV):
+    """sum_e wV_e |F_e m_e| / sum_e wV_e over a few elements of a reduced state's local nodes."""
+    u = np.empty((Vloc.shape[0], 3))
+    lift_nodes(q, q, bc, bR, np.zeros((bR.shape[0], 6)), Vloc, u0, node_body, X, False, u, u.copy())
+    F = np.empty((3, 3))
+    s = 0.0
+    for e in range(tets.shape[0]):
+        _gradient_into(u, tets, e, dN[e], F)
+        m = fibre[e]
+        n2 = 0.0
+        for i in range(3):
+            x = m[i] + F[i, 0] * m[0] + F[i, 1] * m[1] + F[i, 2] * m[2]
+            n2 += x * x
+        s += wV[e] * np.sqrt(n2)
+    return s / wV.sum()
+
+
+@_njit
+def section_force(q, qv, bc, bR, bv, Vloc, u0, node_body, X, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
+                  cut, corner_g, g_ptr, g_el, gV, gcode, gparams, distal):
     """Sum over the elements `cut` (those straddling a section) of their internal forces on the
     nodes flagged `distal`: the force the rest of the body exerts across the section. Nodal
     pressures come from the groups corner_g (cut, 4) of each element's corners, their J_g from
-    the patch elements g_el[g_ptr[g]:g_ptr[g+1]]."""
+    the patch elements g_el[g_ptr[g]:g_ptr[g+1]]. The local nodes are lifted from the reduced
+    state first (lift_nodes)."""
+    u = np.empty((Vloc.shape[0], 3))
+    v = np.empty((Vloc.shape[0], 3))
+    lift_nodes(q, qv, bc, bR, bv, Vloc, u0, node_body, X, True, u, v)
     ng = gV.shape[0]
     dU = np.zeros(ng)
     F = np.empty((3, 3))

@@ -59,9 +59,9 @@ class SectionForce:
     def __call__(self, state, activation):
         """Force (N) of the section's far side on the distal side, at a per-element (or scalar)
         activation of the Hill or Ehret term."""
-        u, v = self.lift(state, True)
+        r = self.lift.r
         act = np.broadcast_to(np.asarray(activation, float), (len(self.V0),)).copy()
-        return kernels.section_force(u, v, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
+        return kernels.section_force(state.q, state.v[:r], *Lift.bodies_of(state, r), *self.lift.rows, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
                                      self.nodal_vol, self.eta, self.cut, self.corner_g, self.g_ptr, self.g_el, self.gV,
                                      self.gcode, self.gparams, self.distal)
 
@@ -80,14 +80,14 @@ class StretchWeights:
         self.elements = np.asarray(elements, np.int64)
         self.weights = np.asarray(weights, float)
         nodes, ltets = np.unique(asm.tets[self.elements], return_inverse=True)
-        self.tets = ltets.reshape(-1, 4)
+        self.tets = ltets.reshape(-1, 4).astype(np.int64)
         self.dN, self.fibre = asm.dN[self.elements], asm.fibre[self.elements]
         self.wV = self.weights * asm.V0[self.elements]
         self.lift = Lift(rp.problem, rp.Vn, rp.u_rest, nodes)
 
     def __call__(self, state):
-        u, _ = self.lift(state, False)
-        return float(self.wV @ fibre_stretch(u, self.tets, self.dN, self.fibre) / self.wV.sum())
+        bc, bR, _ = Lift.bodies_of(state, self.lift.r)
+        return float(kernels.stretch_mean(state.q, bc, bR, *self.lift.rows, self.tets, self.dN, self.fibre, self.wV))
 
     @classmethod
     def train(cls, rp, elements, states, tol=1e-3):

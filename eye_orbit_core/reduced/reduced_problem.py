@@ -76,6 +76,17 @@ class Lift:
         self.X = [problem.offsets[self.nodes[c]] for c in self.carried]
         self.hatX = [_hats(X) for X in self.X]
         self.r = Vn.shape[2]
+        # the same per node for the kernels (kernels.lift_nodes): basis rows, rest values,
+        # carrying body (-1: none) and offset from its centre
+        self.rows = (self.V, self.u0, np.ascontiguousarray(of, dtype=np.int64),
+                     np.ascontiguousarray(problem.offsets[self.nodes]))
+
+    @staticmethod
+    def bodies_of(state, r):
+        """Body centres (nb, 3), rotations (nb, 3, 3), velocities (nb, 6) for the kernels."""
+        bc = np.array([b.c for b in state.bodies]).reshape(-1, 3)
+        bR = np.array([b.R for b in state.bodies]).reshape(-1, 3, 3)
+        return bc, bR, state.v[r:].reshape(-1, 6)
 
     def __call__(self, state, dynamic=True, W=None):
         """(u, v) of the nodes (v = 0 unless dynamic); with W (nodes, 3, n_red), also set the
@@ -186,11 +197,7 @@ class ReducedProblem:
         for i, c in enumerate(self.carried):
             d = self.body_dof0[i]
             self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
-        # what the fused kernel reads per local node: basis rows, rest values, carrying body, offset
-        self._Vloc = np.ascontiguousarray(Vn[nodes])
-        self._u0 = self.u_rest[nodes].copy()
-        self._node_body = np.ascontiguousarray(self.problem.node_body[nodes], dtype=np.int64)
-        self._X = np.ascontiguousarray(self.problem.offsets[nodes])
+        self._Vloc, self._u0, self._node_body, self._X = self.lift_local.rows
         self._u, self._v, self._fnode = (np.zeros((len(nodes), 3)) for _ in range(3))
         self._K0 = np.zeros((0, 0))
         # activations of the local elements
@@ -261,13 +268,6 @@ class ReducedProblem:
         """Local node displacement and velocity (n_local, 3); sets the carried rows of W."""
         return self.lift_local(state, dynamic, self.W)
 
-    def _body_arrays(self, state):
-        """Body centres (nb, 3), rotations (nb, 3, 3), velocities (nb, 6) for the kernels."""
-        bc = np.array([b.c for b in state.bodies]).reshape(-1, 3)
-        bR = np.array([b.R for b in state.bodies]).reshape(-1, 3, 3)
-        bv = state.v[self.r:].reshape(-1, 6)
-        return bc, bR, bv
-
     @contextmanager
     def holding_time(self, t):
         """Within the block (one time step's Newton solve) the activations and loads at t are
@@ -306,7 +306,7 @@ class ReducedProblem:
         res = np.zeros(self.n_dofs)
         K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else self._K0
         moments = np.zeros((self.nb, 3, 3))
-        bc, bR, bv = self._body_arrays(state)
+        bc, bR, bv = Lift.bodies_of(state, r)
         energy = kernels.reduced_internal(
             state.q, state.v[:r], bc, bR, bv, self._Vloc, self._u0, self._node_body, self._X, self.body_dof0,
             dynamic, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, self.activation_at(state.t),
