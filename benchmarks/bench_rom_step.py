@@ -266,8 +266,9 @@ def main():
               f"with tangent mean {np.mean(rom_rec['tangents'][args.skip:]):.2f}")
         if fe_rec:
             err = np.degrees(np.linalg.norm(rom_rec["gaze"] - fe_rec["gaze"], axis=1))
+            speedup = np.median(fe_rec["cpu"][args.skip:]) / np.median(rom_rec["cpu"][args.skip:])
             print(f"    gaze error against the FE: RMS {np.sqrt(np.mean(err ** 2)):.4f} deg, max {err.max():.4f} deg; "
-                  f"speed-up (CPU median) {np.median(fe_rec['cpu'][args.skip:]) / np.median(rom_rec['cpu'][args.skip:]):.0f}x")
+                  f"speed-up (CPU median) {speedup:.0f}x")
     if len(variants) > 1:
         g0 = recs[variants[0]]["gaze"]
         for v in variants[1:]:

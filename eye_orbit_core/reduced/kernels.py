@@ -4,7 +4,10 @@ onto the reduced unknowns, over a sampled set only.
 A local mesh holds the sampled units' nodes; W[n] (n_local, 3, n_red) is the projection of
 node n: rows of the POD basis for free components, zero for fixed ones, [I, -R hat(X)] in the
 body's six columns for nodes a rigid body carries. A unit's projected force is W_e^T f_e and
-its projected tangent W_e^T K_e W_e, so nothing of mesh size is touched per call.
+its projected tangent W_e^T K_e W_e, so nothing of mesh size is touched per call. Online
+(``reduced_internal``) the weighted unit forces are summed into local node forces first and
+projected once per node (W^T is linear), the tangents staged per element; the rotation columns
+of W are only needed for the tangent (the force's torque is axial(R^T sum_k f_k X_k^T)).
 
 The element family reuses the FE's element kernel (``assembly_kernels._element``) with zero
 density (the mass is projected exactly, once, in ``inertia``) and zero nodal pressure: the

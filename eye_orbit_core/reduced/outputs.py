@@ -61,9 +61,10 @@ class SectionForce:
         activation of the Hill or Ehret term."""
         r = self.lift.r
         act = np.broadcast_to(np.asarray(activation, float), (len(self.V0),)).copy()
-        return kernels.section_force(state.q, state.v[:r], *Lift.bodies_of(state, r), *self.lift.rows, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
-                                     self.nodal_vol, self.eta, self.cut, self.corner_g, self.g_ptr, self.g_el, self.gV,
-                                     self.gcode, self.gparams, self.distal)
+        return kernels.section_force(state.q, state.v[:r], *Lift.bodies_of(state, r), *self.lift.rows, self.tets,
+                                     self.dN, self.V0, self.code, self.params, self.fibre, act, self.nodal_vol,
+                                     self.eta, self.cut, self.corner_g, self.g_ptr, self.g_el, self.gV, self.gcode,
+                                     self.gparams, self.distal)
 
 
 def fibre_stretch(u, tets, dN, fibre):

@@ -193,7 +193,7 @@ class ReducedProblem:
         self.W = np.zeros((len(nodes), 3, self.n_dofs))
         self.W[:, :, :self.r] = Vn[nodes]
         self.lift_local = Lift(self.problem, Vn, self.u_rest, nodes)
-        self.carried, self.carried_X = self.lift_local.carried, self.lift_local.X
+        self.carried = self.lift_local.carried
         for i, c in enumerate(self.carried):
             d = self.body_dof0[i]
             self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
@@ -311,8 +311,8 @@ class ReducedProblem:
             state.q, state.v[:r], bc, bR, bv, self._Vloc, self._u0, self._node_body, self._X, self.body_dof0,
             dynamic, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, self.activation_at(state.t),
             self.nodal_vol, self.eta, float(cV), self.el_sel, self.el_w, self.g_ptr, self.g_el, self.gV, self.gcode,
-            self.gparams, self.g_w, self.g_pel, want_K, self.volume_hessian, self._u, self._v, self._fnode, self.W, self._KB, self._WB, K,
-            res, moments)
+            self.gparams, self.g_w, self.g_pel, want_K, self.volume_hessian, self._u, self._v, self._fnode, self.W,
+            self._KB, self._WB, K, res, moments)
         if want_K:  # K += sum_e W_e^T (w K_e) W_e as one product: 12 (r + 6)^2 flops per element in BLAS
             n = len(self._KB) if self.volume_hessian else len(self.el_sel)
             KB, WB, YB = self._KB[:n], self._WB[:n], self._YB[:n]
@@ -373,7 +373,8 @@ class ReducedProblem:
                 G -= 0.5 * (np.outer(g, off) + np.outer(off, g)) - np.dot(g, off) * np.eye(3)
         for k, (bi, fn) in enumerate(pb._body_torques):
             if bi == i:
-                res[d + 3:d + 6] -= Rt @ self._once(("body torque", k), t, lambda: np.asarray(fn(t), float))  # noqa: B023
+                torque = self._once(("body torque", k), t, lambda: np.asarray(fn(t), float))  # noqa: B023
+                res[d + 3:d + 6] -= Rt @ torque
         k_s = pb._body_springs.get(i, np.zeros(3))
         res[d:d + 3] += k_s * bs.c
         if not want_K:
