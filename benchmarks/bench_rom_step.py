@@ -15,7 +15,8 @@ in the cache dir), with --energy-tol / --ecsw-tol. Sequence A is in that trainin
 numba and BLAS run one thread, as in the integrator.
 
 Run: .venv/bin/python benchmarks/bench_rom_step.py [--sequence A|B|C] [--steps N] [--rom PATH]
-     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--variants realtime,simulation,full] [--profile] [--rom-only]
+     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--variants realtime,simulation,full] [--components] [--profile]
+     [--rom-only]
 """
 import argparse
 import os
@@ -181,6 +182,7 @@ def rom_run(sim, rom, name, steps, settings, profile=False, exact_tangent=False)
         rec["tangents"].append(n_eval["tangent"])
         rec["gaze"].append(fick[:2])
     rec["gaze"] = np.array(rec["gaze"])
+    rec["last_state"] = s
     rec["units"] = (len(rp.el_sel), len(rp.g_sel), len(rp.local_elements))
     rec["outputs_elements"] = sum(sec.n_elements for sec in section.values()) + sum(
         len(sw.elements) for sw in stretch.values())
@@ -192,6 +194,63 @@ def rom_run(sim, rom, name, steps, settings, profile=False, exact_tangent=False)
 
 def ms(x):
     return 1e3 * x
+
+
+def components(sim, rom, state, repeats=100):
+    """CPU time of the parts of one evaluation at a state of the run (median of repeats)."""
+    from eye_orbit_core.reduced import kernels
+    from eye_orbit_core.reduced.outputs import SectionForce, region_elements
+    from eye_orbit_core.reduced.reduced_problem import Lift
+    pb, model = sim.model.problem, sim.model
+    rp = rom.problem_for(pb)
+    r = rp.r
+
+    def cpu(fn, n=repeats):
+        fn()
+        times = []
+        for _ in range(n):
+            t0 = time.process_time()
+            fn()
+            times.append(time.process_time() - t0)
+        return ms(statistics.median(times))
+    s = state
+    bc, bR, bv = Lift.bodies_of(s, r)
+    act = rp.activation_at(s.t)
+    u, v, fnode = rp._u, rp._v, rp._fnode
+    ne = len(rp.el_sel)
+    K = np.zeros((rp.n_dofs, rp.n_dofs))
+    out = {}
+    with rp.holding_time(s.t):
+        out["residual evaluation (ReducedProblem.evaluate)"] = cpu(lambda: rp.evaluate(s, 3e5, 600.0, want_K=False))
+        rp.volume_hessian = False
+        out["tangent evaluation, without volume Hessians"] = cpu(lambda: rp.evaluate(s, 3e5, 600.0), repeats // 4)
+        rp.volume_hessian = True
+        out["tangent evaluation, exact"] = cpu(lambda: rp.evaluate(s, 3e5, 600.0), repeats // 4)
+    out["  fused kernel (kernels.reduced_internal: lift, units, projection)"] = cpu(lambda: kernels.reduced_internal(
+        s.q, s.v[:r], bc, bR, bv, rp._Vloc, rp._u0, rp._node_body, rp._X, rp.body_dof0, True, rp.tets, rp.dN, rp.V0,
+        rp.code, rp.params, rp.fibre, act, rp.nodal_vol, rp.eta, 600.0, rp.el_sel, rp.el_w, rp.g_ptr, rp.g_el, rp.gV,
+        rp.gcode, rp.gparams, rp.g_w, rp.g_pel, False, False, u, v, fnode, rp.W, rp._KB, rp._WB, K, np.zeros(rp.n_dofs),
+        np.zeros((rp.nb, 3, 3))))
+    out["    lift of the local nodes"] = cpu(lambda: kernels.lift_nodes(
+        s.q, s.v[:r], bc, bR, bv, rp._Vloc, rp._u0, rp._node_body, rp._X, True, u, v))
+    out[f"    {ne} sampled elements, forces"] = cpu(lambda: kernels.element_family(
+        u, v, rp.tets, rp.dN, rp.V0, rp.code, rp.params, rp.fibre, act, rp.nodal_vol, rp.eta, 600.0, False,
+        rp.el_sel, rp.el_w, rp.W, rp._KB[:ne], rp._WB[:ne], fnode))
+    out[f"    {len(rp.g_sel)} groups ({len(rp.g_pel)} patch elements), forces"] = cpu(lambda: kernels.group_family(
+        u, rp.tets, rp.dN, rp.V0, rp.g_ptr, rp.g_el, rp.gV, rp.gcode, rp.gparams, False, False, rp.g_w, rp.W,
+        rp.g_pel, K, rp._KB[ne:], rp._WB[ne:], fnode))
+    out["    projection of the node forces"] = cpu(lambda: kernels._project_nodes(
+        fnode, rp._Vloc, rp._node_body, rp._X, bR, rp.body_dof0, np.zeros(rp.n_dofs), np.zeros((rp.nb, 3, 3))))
+    out["  sampled elements, forces and staged tangents"] = cpu(lambda: kernels.element_family(
+        u, v, rp.tets, rp.dN, rp.V0, rp.code, rp.params, rp.fibre, act, rp.nodal_vol, rp.eta, 600.0, True,
+        rp.el_sel, rp.el_w, rp.W, rp._KB[:ne], rp._WB[:ne], fnode), repeats // 4)
+    for m in sim.muscles:
+        sec = SectionForce(rp, region_elements(pb, m), model._distal[m])
+        out[f"section force {m} ({len(sec.cut)} straddling elements, {sec.n_elements} local)"] = cpu(
+            lambda: sec(s, model.w_a(m)))  # noqa: B023
+        sw = rom.stretch_for(rp, m)
+        out[f"stretch mean {m} ({len(sw.elements)} elements)"] = cpu(lambda: sw(s))  # noqa: B023
+    return out
 
 
 def summary(label, rec, skip):
@@ -216,6 +275,8 @@ def main():
                          "without tangent reuse)")
     ap.add_argument("--profile", action="store_true", help="cProfile of the ROM steps")
     ap.add_argument("--rom-only", action="store_true", help="skip the FE run (development; no comparison)")
+    ap.add_argument("--components", action="store_true",
+                    help="also time the parts of one evaluation and the outputs at the last state of the run")
     ap.add_argument("--skip", type=int, default=2, help="first steps left out of the statistics (JIT)")
     args = ap.parse_args()
 
@@ -245,6 +306,8 @@ def main():
     for v in variants:
         settings, exact = configs[v]
         recs[v] = rom_run(sim, rom, args.sequence, steps, settings, args.profile, exact)
+    if args.components:
+        parts = components(sim, rom, recs[variants[0]]["last_state"])
     fe_rec = None if args.rom_only else fe_run(sim, args.sequence, steps, timed=True)[1]
     ne, ng, nl = recs[variants[0]]["units"]
     print(f"ROM sampled units: {ne} elements + {ng} nodal-volume groups ({nl} local elements); outputs read "
@@ -269,6 +332,10 @@ def main():
             speedup = np.median(fe_rec["cpu"][args.skip:]) / np.median(rom_rec["cpu"][args.skip:])
             print(f"    gaze error against the FE: RMS {np.sqrt(np.mean(err ** 2)):.4f} deg, max {err.max():.4f} deg; "
                   f"speed-up (CPU median) {speedup:.0f}x")
+    if args.components:
+        print("CPU time (median) of the parts at the last state of the run, load %.2f:" % os.getloadavg()[0])
+        for k, t in parts.items():
+            print(f"  {k}: {t:.3f} ms")
     if len(variants) > 1:
         g0 = recs[variants[0]]["gaze"]
         for v in variants[1:]:
