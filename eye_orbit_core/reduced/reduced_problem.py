@@ -6,6 +6,7 @@ as in ``Problem``. It offers what ``integrators.newton`` and ``GeneralizedAlpha`
 problem (evaluate, displace, apply_dirichlet, matrix, length_scale), so the reduced system
 is stepped by the same generalized-alpha and Newton as the FE (``integrator``).
 """
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,6 +76,17 @@ class Lift:
         self.X = [problem.offsets[self.nodes[c]] for c in self.carried]
         self.hatX = [_hats(X) for X in self.X]
         self.r = Vn.shape[2]
+        # the same per node for the kernels (kernels.lift_nodes): basis rows, rest values,
+        # carrying body (-1: none) and offset from its centre
+        self.rows = (self.V, self.u0, np.ascontiguousarray(of, dtype=np.int64),
+                     np.ascontiguousarray(problem.offsets[self.nodes]))
+
+    @staticmethod
+    def bodies_of(state, r):
+        """Body centres (nb, 3), rotations (nb, 3, 3), velocities (nb, 6) for the kernels."""
+        bc = np.array([b.c for b in state.bodies]).reshape(-1, 3)
+        bR = np.array([b.R for b in state.bodies]).reshape(-1, 3, 3)
+        return bc, bR, state.v[r:].reshape(-1, 6)
 
     def __call__(self, state, dynamic=True, W=None):
         """(u, v) of the nodes (v = 0 unless dynamic); with W (nodes, 3, n_red), also set the
@@ -102,11 +114,16 @@ def basis_node_field(problem, V):
 
 
 class ReducedProblem:
-    def __init__(self, problem, V, u_rest, sampling=None, inertia=None):
+    def __init__(self, problem, V, u_rest, sampling=None, inertia=None, volume_hessian=True):
         """problem: the FE Problem; V: (n_free, r) orthonormal basis of the free components;
         u_rest: (n, 3) node displacement the tissue is expanded about (it carries the
         prescribed values, which must be constants); sampling: Sampling (default: all units);
-        inertia: a ReducedInertia already projected for V (default: project it now)."""
+        inertia: a ReducedInertia already projected for V (default: project it now);
+        volume_hessian: the tangent includes U'(J_g) times the Hessian of each nodal-volume
+        group's volume (the exact tangent, default). Without it the tangent keeps the groups'
+        rank-one U'' term only, and a tangent evaluation costs a fraction: on the coarse eye
+        Newton converges as fast (docs/rom.md, "Online cost"), on the strongly loaded test
+        block it does not. The residual is exact either way. Can be changed on an instance."""
         self.problem = problem.finalize()
         if problem._body_elements:
             # the body loads below are a copy of Problem's, made before body elements existed
@@ -135,6 +152,8 @@ class ReducedProblem:
         self.inertia = inertia if inertia is not None else ReducedInertia(problem, Vn)
         if self.inertia.Mr.shape != (self.r, self.r) or self.inertia.nb != self.nb:
             raise ValueError("the projected mass does not belong to this basis and these bodies")
+        self._held = None
+        self.volume_hessian = bool(volume_hessian)
         self._build_local(Vn)
         self._build_loads(Vn)
         # a constant generalized force added to the residual (see set_rest_equilibrium)
@@ -177,10 +196,13 @@ class ReducedProblem:
         self.W = np.zeros((len(nodes), 3, self.n_dofs))
         self.W[:, :, :self.r] = Vn[nodes]
         self.lift_local = Lift(self.problem, Vn, self.u_rest, nodes)
-        self.carried, self.carried_X = self.lift_local.carried, self.lift_local.X
+        self.carried = self.lift_local.carried
         for i, c in enumerate(self.carried):
             d = self.body_dof0[i]
             self.W[c, 0, d], self.W[c, 1, d + 1], self.W[c, 2, d + 2] = 1.0, 1.0, 1.0
+        self._Vloc, self._u0, self._node_body, self._X = self.lift_local.rows
+        self._u, self._v, self._fnode = (np.zeros((len(nodes), 3)) for _ in range(3))
+        self._K0 = np.zeros((0, 0))
         # activations of the local elements
         self._act = []
         for idx, fn in self.problem._activations:
@@ -249,11 +271,33 @@ class ReducedProblem:
         """Local node displacement and velocity (n_local, 3); sets the carried rows of W."""
         return self.lift_local(state, dynamic, self.W)
 
+    @contextmanager
+    def holding_time(self, t):
+        """Within the block (one time step's Newton solve) the activations and loads at t are
+        evaluated once: they are functions of time, and the step evaluates its residual at
+        the same t many times."""
+        self._held = (t, {})
+        try:
+            yield self
+        finally:
+            self._held = None
+
+    def _once(self, key, t, compute):
+        """compute(), or its value from earlier in the held time step."""
+        if self._held is None or self._held[0] != t:
+            return compute()
+        cache = self._held[1]
+        if key not in cache:
+            cache[key] = compute()
+        return cache[key]
+
     def activation_at(self, t):
-        act = np.zeros(len(self.local_elements))
-        for pos, fn in self._act:
-            act[pos] = fn(t)
-        return act
+        def compute():
+            act = np.zeros(len(self.local_elements))
+            for pos, fn in self._act:
+                act[pos] = fn(t)
+            return act
+        return self._once("activation", t, compute)
 
     def evaluate(self, state, cM=0.0, cV=0.0, dynamic=True, want_K=True):
         """Reduced residual r = W^T (f_int + inertia + damping - f_ext) + body terms and its
@@ -262,31 +306,25 @@ class ReducedProblem:
         aM = pb.mass_damping if dynamic else 0.0
         if not dynamic:
             cM = cV = 0.0
-        u, v = self._local_fields(state, dynamic)
         res = np.zeros(self.n_dofs)
-        K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else np.zeros((0, 0))
-        fnode = np.zeros((len(self.local_nodes), 3))
-        act = self.activation_at(state.t)
-        ne = len(self.el_sel)
-        energy = kernels.element_family(u, v, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, act,
-                                        self.nodal_vol, self.eta, float(cV), want_K, self.el_sel, self.el_w, self.W,
-                                        res, self._KB[:ne], self._WB[:ne], fnode)
-        if len(self.g_sel):
-            energy += kernels.group_family(u, self.tets, self.dN, self.V0, self.g_ptr, self.g_el, self.gV, self.gcode,
-                                           self.gparams, want_K, self.g_sel, self.g_w, self.W, self.g_pel, res, K,
-                                           self._KB[ne:], self._WB[ne:], fnode)
+        K = np.zeros((self.n_dofs, self.n_dofs)) if want_K else self._K0
+        moments = np.zeros((self.nb, 3, 3))
+        bc, bR, bv = Lift.bodies_of(state, r)
+        energy = kernels.reduced_internal(
+            state.q, state.v[:r], bc, bR, bv, self._Vloc, self._u0, self._node_body, self._X, self.body_dof0,
+            dynamic, self.tets, self.dN, self.V0, self.code, self.params, self.fibre, self.activation_at(state.t),
+            self.nodal_vol, self.eta, float(cV), self.el_sel, self.el_w, self.g_ptr, self.g_el, self.gV, self.gcode,
+            self.gparams, self.g_w, self.g_pel, want_K, self.volume_hessian, self._u, self._v, self._fnode, self.W,
+            self._KB, self._WB, K, res, moments)
         if want_K:  # K += sum_e W_e^T (w K_e) W_e as one product: 12 (r + 6)^2 flops per element in BLAS
-            np.matmul(self._KB, self._WB, out=self._YB)
-            K += self._WB.reshape(-1, self.n_dofs).T @ self._YB.reshape(-1, self.n_dofs)
-        moments = [fnode[c].T @ X for c, X in zip(self.carried, self.carried_X)]
-        Rs = [bs.R for bs in state.bodies]
+            n = len(self._KB) if self.volume_hessian else len(self.el_sel)
+            KB, WB, YB = self._KB[:n], self._WB[:n], self._YB[:n]
+            np.matmul(KB, WB, out=YB)
+            K += WB.reshape(-1, self.n_dofs).T @ YB.reshape(-1, self.n_dofs)
+        Rs = list(bR)
         if dynamic:
-            motions = []
-            for i, bs in enumerate(state.bodies):
-                d = self.body_dof0[i]
-                motions.append(ReducedInertia.body_motion(bs.R, state.v[d:d + 3], state.v[d + 3:d + 6],
-                                                          state.vdot[d:d + 3], state.vdot[d + 3:d + 6], aM))
-            self.inertia.forces(state.vdot[:r] + aM * state.v[:r], Rs, motions, res, moments)
+            bvd = state.vdot[r:].reshape(-1, 6)
+            self.inertia.forces(state.vdot[:r] + aM * state.v[:r], bR, bv, bvd, aM, res, moments)
             if want_K:
                 self.inertia.tangent(Rs, cM + aM * cV, K)
         energy += self._add_offset(state, res)
@@ -299,8 +337,8 @@ class ReducedProblem:
     def _external(self, state, Rs, res, moments):
         """res -= W^T f_ext of the dead node loads; moments -= their moments on carried nodes."""
         r = self.r
-        for nodes, w, fn, Vrows, body, X in self._loads:
-            F = np.broadcast_to(fn(state.t), (len(nodes), 3))
+        for k, (nodes, w, fn, Vrows, body, X) in enumerate(self._loads):
+            F = np.broadcast_to(self._once(("load", k), state.t, lambda: fn(state.t)), (len(nodes), 3))  # noqa: B023
             if w is not None:
                 F = w[:, None] * F
             res[:r] -= np.einsum("nic,ni->c", Vrows, F)
@@ -328,18 +366,19 @@ class ReducedProblem:
         res[d:d + 3] -= b.mass * pb.gravity
         Rt = bs.R.T
         G = np.zeros((3, 3))
-        for bi, fn, off in pb._body_forces:
+        for k, (bi, fn, off) in enumerate(pb._body_forces):
             if bi != i:
                 continue
-            F = fn(t)
+            F = self._once(("body force", k), t, lambda: np.asarray(fn(t), float))  # noqa: B023
             res[d:d + 3] -= F
             if off is not None:
                 g = Rt @ F
                 res[d + 3:d + 6] -= np.cross(off, g)
                 G -= 0.5 * (np.outer(g, off) + np.outer(off, g)) - np.dot(g, off) * np.eye(3)
-        for bi, fn in pb._body_torques:
+        for k, (bi, fn) in enumerate(pb._body_torques):
             if bi == i:
-                res[d + 3:d + 6] -= Rt @ fn(t)
+                torque = self._once(("body torque", k), t, lambda: np.asarray(fn(t), float))  # noqa: B023
+                res[d + 3:d + 6] -= Rt @ torque
         k_s = pb._body_springs.get(i, np.zeros(3))
         res[d:d + 3] += k_s * bs.c
         if not want_K:
