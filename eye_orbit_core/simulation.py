@@ -181,8 +181,9 @@ class Simulation:
         # a step whose Newton solve fails is halved, at most max_cuts times in a row (4: 1/16 of
         # dt, what a real-time node can afford; offline experiments allow more, experiments.MAX_CUTS)
         self.max_cuts = int(max_cuts)
-        self._newton = newton or NewtonSettings(reuse_tangent=True, reuse_ratio=0.5, rtol=1e-7,
-                                                shift_indefinite=True, max_iterations=40)
+        # (the reduced model's own default, REALTIME_NEWTON, when newton is None and backend is rom)
+        self._newton = newton or (None if backend == "rom" else NewtonSettings(
+            reuse_tangent=True, reuse_ratio=0.5, rtol=1e-7, shift_indefinite=True, max_iterations=40))
         self.reset()
 
     # ------------------------------------------------------------------ set-up

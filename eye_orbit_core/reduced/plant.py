@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..integrators import StaticSolver
-from .integrator import DenseSymmetricSolver, ReducedGeneralizedAlpha
+from .integrator import REALTIME_NEWTON, DenseSymmetricSolver, ReducedGeneralizedAlpha
 from .outputs import SectionForce, region_elements
 from .reduced_model import ReducedModel
 from .reduced_problem import Lift
@@ -63,6 +63,9 @@ class ReducedEye:
             rom = rom.mirrored(model.problem)
         self.rom, self.model = rom, model
         self.problem = rp = rom.problem_for(model.problem)
+        # the tangent without the groups' volume Hessians: the same residual and states, a third
+        # of the tangent's cost, the same Newton iterations on the eye (docs/rom.md, online cost)
+        rp.volume_hessian = False
         pb = model.problem
         self.section = {m: SectionForce(rp, region_elements(pb, m), model._distal[m]) for m in model.muscles}
         self.stretch = {m: rom.stretch_for(rp, m) for m in model.muscles if m in rom.stretch}
@@ -84,7 +87,8 @@ class ReducedEye:
         return self.rom.rest_state()
 
     def integrator(self, rho_inf, newton, max_cuts):
-        return ReducedGeneralizedAlpha(self.problem, rho_inf, newton, max_cuts=max_cuts)
+        """Generalized-alpha on the reduced system; newton None: REALTIME_NEWTON."""
+        return ReducedGeneralizedAlpha(self.problem, rho_inf, newton or REALTIME_NEWTON, max_cuts=max_cuts)
 
     def static_solver(self, settings=None, max_cuts=6):
         return ReducedStaticSolver(self.problem, settings, max_cuts)
