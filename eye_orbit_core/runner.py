@@ -72,6 +72,7 @@ class Status:
     residual_last: float
     substeps_max: int
     last_output_ns: int          # sim time of the last output handed to on_output
+    envelope_warnings: tuple = ()  # the reduced backend's state outside its trained envelope (after the last step)
 
 
 class Runner:
@@ -122,6 +123,10 @@ class Runner:
         self._stats = deque(maxlen=STATS_KEPT)  # (wall_time, iterations, residual, substeps) per step
         self._last = None                       # last StepReport
         self._last_output_ns = 0
+        # a reduced backend says when its state leaves the envelope it was trained on (the FE
+        # backend never does; stand-ins in tests may not have the method)
+        self._envelope_check = getattr(sim, "envelope_warnings", lambda: [])
+        self._envelope = ()
         self._starts = deque()                  # (wall, sim time) at each paced step start
         self._step_index = 0
         self._warned = {}
@@ -341,7 +346,12 @@ class Runner:
             msg = f"the step to t = {sim.t:.6f} s left a non-finite state; paused (call ~/reset)"
             return self._fail(msg, msg)
         self._step_index += 1
+        envelope = tuple(self._envelope_check())
+        if envelope:
+            self._warn("envelope", f"t = {sim.t:.6f} s: outside the reduced model's training envelope: "
+                       + "; ".join(envelope))
         with self._cond:
+            self._envelope = envelope
             self._t = sim.t
             self.counters["steps"] += 1
             self._stats.append((rep.wall_time, rep.iterations, rep.residual, rep.substeps))
@@ -363,6 +373,7 @@ class Runner:
             self._timed_out = False
             self._reanchor = True
             self._t = self.sim.t
+            self._envelope = ()
             self._last_output_ns = 0  # diagnostics are stamped in the new run's time
             self._changed()
         self._step_index = 0
@@ -485,20 +496,25 @@ class Runner:
 
     def status(self):
         """The Status for diagnostics; the step statistics window restarts with every call.
-        WARN below 90 % of a positive target while running, ERROR after a solver failure."""
+        WARN below 90 % of a positive target while running or when the reduced state is outside its
+        trained envelope, ERROR after a solver failure."""
         measured = self.measured_rtf()
         with self._cond:
             stats = list(self._stats)
             self._stats.clear()
             paused, error, rtf, c, last = self._paused, self._error, self._rtf, dict(self.counters), self._last
-            t, last_out = self._t, self._last_output_ns
+            t, last_out, envelope = self._t, self._last_output_ns, self._envelope
+        warnings = []
+        if envelope:
+            warnings.append("outside the reduced model's training envelope: " + "; ".join(envelope))
+        if not paused and rtf > 0 and measured is not None and measured < WARN_RTF_FRACTION * rtf:
+            warnings.append(f"real-time factor {measured:.3g} below target {rtf:.3g} (the solver cannot keep up)")
         if error:
             level, message = "error", error
+        elif warnings:
+            level, message = "warn", "; ".join(warnings)
         elif paused:
             level, message = "ok", "paused"
-        elif rtf > 0 and measured is not None and measured < WARN_RTF_FRACTION * rtf:
-            level = "warn"
-            message = f"real-time factor {measured:.3g} below target {rtf:.3g} (the solver cannot keep up)"
         else:
             level, message = "ok", "running"
         wall = [s[0] for s in stats]
@@ -508,4 +524,5 @@ class Runner:
             step_wall_mean=sum(wall) / len(wall) if wall else None, step_wall_max=max(wall) if wall else None,
             iterations_mean=sum(s[1] for s in stats) / len(stats) if stats else None,
             iterations_last=last.iterations if last else None, residual_last=last.residual if last else None,
-            substeps_max=max(s[3] for s in stats) if stats else None, last_output_ns=last_out)
+            substeps_max=max(s[3] for s in stats) if stats else None, last_output_ns=last_out,
+            envelope_warnings=envelope)

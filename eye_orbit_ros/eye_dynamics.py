@@ -103,14 +103,19 @@ class EyeDynamics(Node):
                                "clock it publishes itself; set one of them false")
 
         log = self.get_logger()
-        log.info(f"loading model {model!r} with parameter set {pset!r} ({eye} eye); the first start on a model "
+        backend, rom = self._p("backend"), self._p("rom")
+        log.info(f"loading model {model!r} with parameter set {pset!r} ({eye} eye, backend {backend}"
+                 + (f", reduced model {rom}" if backend == "rom" and rom else "") + "); the first start on a model "
                  "computes its resting equilibrium (~30 s on coarse), later starts read it from the cache")
         try:
-            sim = Simulation(model=model, parameter_set=pset, eye=eye, dt=self._p("dt"), progress=log_reporter(
-                log.info, f"resting equilibrium, static solves (at most {REST_SOLVES_MAX})", REST_SOLVES_MAX))
-        except (ValueError, KeyError, OSError) as e:
-            raise StartupError(f"cannot build the simulation: {e}") from None
+            sim = Simulation(model=model, parameter_set=pset, eye=eye, dt=self._p("dt"), backend=backend,
+                             rom=rom or None, progress=log_reporter(
+                                 log.info, f"resting equilibrium, static solves (at most {REST_SOLVES_MAX})",
+                                 REST_SOLVES_MAX))
+        except (ValueError, KeyError, OSError) as e:  # a bad or mismatched ROM file is a ValueError
+            raise StartupError(f"cannot build the simulation ({backend} backend): {e}") from None
         self.sim = sim
+        self.description = sim.describe()  # fixed for the node's life: diagnostics and bags report it
         self.muscles = list(sim.muscles)
         bad = [m for m in self.muscles if not _MUSCLE_TOPIC.match(m)]
         if bad:
@@ -170,7 +175,7 @@ class EyeDynamics(Node):
         self.create_timer(1.0, self._publish_diagnostics)
 
         log.info(
-            f"ready: {model} / {pset}, dt {sim.dt * 1e3:g} ms, muscles {self.muscles}, rest {np.round(rest, 4).tolist()}, "
+            f"ready: {model} / {pset} ({sim.backend} backend), dt {sim.dt * 1e3:g} ms, muscles {self.muscles}, rest {np.round(rest, 4).tolist()}, "
             f"real_time_factor {self._p('real_time_factor'):g}, output every {self.runner.output_every} steps"
             + (f", recording to {self.recorder.path}" if self.recorder else "")
             + (", paused" if self.runner.paused else ""))
@@ -274,7 +279,7 @@ class EyeDynamics(Node):
     def diagnostics(self):
         """The /diagnostics message of now, and its stamp (ns)."""
         st = self.runner.status()
-        arr = messages.diagnostics(st, f"{self.get_name()}: simulation", self.sim,
+        arr = messages.diagnostics(st, f"{self.get_name()}: simulation", self.sim, self.description,
                                    log_file=str(self.recorder.path) if self.recorder is not None else "")
         return arr, st.last_output_ns
 
@@ -285,7 +290,7 @@ class EyeDynamics(Node):
     # ------------------------------------------------------------------ recorder
     def _open_bag(self, path):
         from eye_orbit_ros.mcap_log import Recorder, eye_orbit_metadata
-        d = self.sim.describe()
+        d = self.description
         try:
             rec = Recorder(path, compression=self._p("log.compression"))
         except (OSError, ValueError) as e:

@@ -142,9 +142,10 @@ def _fmt(value, spec):
     return "n/a" if value is None else format(value, spec)
 
 
-def diagnostics(status, name, sim, log_file=""):
+def diagnostics(status, name, sim, description, log_file=""):
     """A runner Status -> /diagnostics: one DiagnosticStatus `name`, hardware_id
-    eye_orbit/<model>/<hash>, stamped with the sim time of the last published output."""
+    eye_orbit/<model>/<hash>, stamped with the sim time of the last published output.
+    `description` is sim.describe(): the backend that runs and, for rom, its file and hash."""
     c = status.counters
     st = DiagnosticStatus(name=name, hardware_id=f"eye_orbit/{sim.model_name}/{sim.model_hash}",
                           level=_LEVEL[status.level], message=status.message)
@@ -175,6 +176,10 @@ def diagnostics(status, name, sim, log_file=""):
         "model_hash": sim.model_hash,
         "parameter_set": sim.parameter_set,
         "dt": repr(sim.dt),
+        "backend": description["backend"],
+        "rom_file": str(description.get("rom_file", "")),
+        "rom_sha256": str(description.get("rom_sha256", "")),
+        "envelope_warnings": "; ".join(status.envelope_warnings),
         "log_file": log_file,
     }
     st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]

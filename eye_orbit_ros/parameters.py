@@ -39,6 +39,9 @@ class Parameter:
 PARAMETERS = (
     Parameter("model", "coarse", "preset name (coarse, paper) or path to a model YAML"),
     Parameter("parameter_set", "calibrated", "calibrated, seed, or a parameter YAML path"),
+    Parameter("backend", "rom", "rom (the hyper-reduced model trained from the FE model: real time) or fe "
+                                "(the full FE model)", choices=("rom", "fe")),
+    Parameter("rom", "", "path of a trained reduced model (backend rom); '' = the one shipped for the model"),
     Parameter("eye", "left", "left or right (right mirrors the geometry)", choices=("left", "right")),
     Parameter("dt", None, "integrator step, s (default: the model's)", range=(1e-5, 1e-2)),
     Parameter("real_time_factor", 1.0, "simulated s per wall s; 0 = as fast as possible",
