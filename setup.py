@@ -50,6 +50,8 @@ setup(
         # package-data copy above, which exists in every install kind, not this one.
         ('share/' + PACKAGE + '/config', rel_glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', rel_glob('launch/*.py')),
+        # robot descriptions for robot_state_publisher / RViz (the launch files load them from here)
+        ('share/' + PACKAGE + '/urdf', rel_glob('urdf/*.urdf')),
     ],
     install_requires=[],
     zip_safe=False,

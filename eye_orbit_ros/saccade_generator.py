@@ -2,44 +2,84 @@
 
 Profiles come from the core (eye_orbit_core.saccade): the pulse-step with antagonist
 inhibition that the planner finds for each gaze shift on the same model, or the paper's MR
-ramp. The generator follows the node's simulation clock (/clock): at every tick it publishes
-the profile's activations for that time, so it keeps step with the physics at any
-real-time factor.
+ramp. The generator follows the node's simulation time: at every tick it publishes the
+profile's activations for that time, so it keeps step with the physics at any real-time factor.
 
-Parameters: model, parameter_set, eye (the node's; the planner steps the same model),
-mode (pulse_step | paper_ramp), axis (horizontal | vertical), targets_deg (positions along the
-axis, +left / +down, 0 = primary; the default [-10] looks 10 deg right; docs/validation.md),
-or amplitude_deg + direction for one saccade (used when targets_deg is empty), start_delay and
-interval (s of simulated time, counted from the first /clock tick the generator sees), repeat,
-topic, burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search.
+Targets come as parameters (a list planned at start, played from the first tick) or live on
+`~/gaze_target` (geometry_msgs/Vector3Stamped, a line-of-sight direction in the orbit frame):
+each live target is planned, in a worker thread while the ticks go on, from the eye's current
+position (its ~/joint_states) and starts at the first tick after its plan is ready. A shift with
+both a horizontal and a vertical part is the superposition of the two one-axis plans (the
+horizontal recti from one, the vertical from the other). A bad target (zero, not finite, behind
+the eye, in another frame, or out of the recti's reach) is logged as an error and dropped.
 
-Progress: building the model (the resting equilibrium, when not cached) and planning (one line
-per trial simulation of the pulse search) are logged with the fraction done and an ETA; while
-the sequence plays, a line every few seconds says how far through it the clock is.
+Parameters: model, parameter_set, backend, rom, eye (the node's; the planner steps the same
+model), eyes (several eyes driven with conjugate targets, one model and planner each; default
+[eye]), mode (pulse_step | paper_ramp | live: no parameter targets, live ones only), axis
+(horizontal | vertical), targets_deg (positions along the axis, +left / +down, 0 = primary;
+the default [-10] looks 10 deg right; docs/validation.md), or amplitude_deg + direction for one
+saccade (used when targets_deg is empty), start_delay and interval (s of simulated time, counted
+from the first tick the generator sees), repeat, topic and joint_states_topic (`{eye}` is
+replaced by each eye's name), burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search.
+
+Ticks: with one eye, the node's /clock; with several, each eye's ~/joint_states stamps (only one
+node can publish /clock), so every eye gets its profile at its own simulation time.
+
+Progress: building the model (the resting equilibrium, when not cached) and planning (FE solves
+so far) are logged; while a parameter sequence plays, a line every few seconds says how far
+through it the clock is, with an ETA.
 """
+import math
 import signal
 import sys
+import threading
+import time
+
+import numpy as np
 
 import rclpy
+from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from eye_orbit_core.progress import log_reporter
-from eye_orbit_core.saccade import BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, OutOfRange, SaccadePlanner, hold, paper_ramp
+from eye_orbit_core.saccade import (BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, ActivationProfile, OutOfRange, PulseStep,
+                                    SaccadePlanner, agonist_antagonist, hold, paper_ramp)
 from eye_orbit_core.simulation import Simulation
 from eye_orbit_ros.eye_dynamics import REST_SOLVES_MAX
-from eye_orbit_ros.parameters import BY_NAME
+from eye_orbit_ros.parameters import BY_NAME, defaults_for_eye
 
 PROGRESS_EVERY_S = 3.0  # wall s between progress lines
+MIN_SHIFT_DEG = 0.1     # a live target's component smaller than this is no shift on that axis
 
 
 def _range(lo, hi, text):
     return ParameterDescriptor(description=text,
                                floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
+
+
+def gaze_target_angles(vector, frame_id, frames):
+    """A live target -> (yaw, pitch) in degrees (+left, +down: the node's Fick angles of that line of
+    sight). Raises ValueError naming the problem: not finite, zero, not in front of the eye, or in a
+    frame that is not one of `frames` ('' is taken as the orbit frame)."""
+    v = np.array([vector.x, vector.y, vector.z], dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"gaze target {v.tolist()} is not finite")
+    n = float(np.linalg.norm(v))
+    if not n > 1e-9:
+        raise ValueError(f"gaze target {v.tolist()} is the zero vector: it has no direction")
+    if frame_id and frame_id not in frames:
+        raise ValueError(f"gaze target in frame {frame_id!r}; give it in {' or '.join(map(repr, frames))} "
+                         "(the generator does not transform frames)")
+    x, y, z = v / n
+    if not x > 0:
+        raise ValueError(f"gaze target {v.tolist()} is not in front of the eye (x must be > 0 in the orbit frame)")
+    return math.degrees(math.atan2(y, x)), math.degrees(math.asin(-z))
 
 
 class Sequence:
@@ -61,14 +101,89 @@ class Sequence:
         return max((p.end for _, p in self.items), default=0.0)
 
 
+class Shifted:
+    """A profile planned from t = 0, played from t_start (absolute simulation time)."""
+
+    def __init__(self, profile, t_start):
+        self.profile, self.t_start = profile, t_start
+
+    def __call__(self, t):
+        return self.profile(t - self.t_start)
+
+
+class Eye:
+    """One eye the generator drives: its planning model, publisher, schedule and position."""
+
+    def __init__(self, name, sim, planner):
+        self.name, self.sim, self.planner = name, sim, planner
+        self.muscles = list(sim.muscles)
+        self.sequence = None      # the parameter targets' Sequence, in schedule time (t - offset)
+        self.period = 0.0         # > 0: the sequence repeats with this period after start_delay
+        self.start_delay = 0.0
+        self.live = []            # [Shifted] of live targets, in simulation time
+        self.offset = 0.0         # simulation time of the first tick (schedule time 0)
+        self.last_t = None
+        self.position = None      # (yaw, pitch) deg from the last ~/joint_states
+        self.last_target = None   # (yaw, pitch) deg of the last live target started
+        self.progress = None
+        self.pub = None
+
+    def activations(self, now):
+        """What to publish at simulation time `now`: the latest live profile that has started,
+        else the parameter sequence."""
+        for item in reversed(self.live):
+            if now >= item.t_start:
+                return item(now)
+        t = now - self.offset
+        if self.period > 0 and t > self.start_delay:
+            t = self.start_delay + (t - self.start_delay) % self.period
+        return self.sequence(t)
+
+
+def plan_gaze_shift(planner, start, target):
+    """The moving muscles of a gaze shift from `start` to `target` ((yaw, pitch) deg) for one
+    eye, from t = 0: one planner plan per axis that moves by MIN_SHIFT_DEG or more, its agonist's
+    and antagonist's segments taken from it. Returns ({muscle: PulseStep}, info), or None when
+    nothing moves."""
+    moving, plans = {}, []
+    for axis, (a, b) in enumerate(zip(start, target)):
+        shift = b - a
+        if abs(shift) < MIN_SHIFT_DEG:
+            continue
+        direction = ("left" if shift > 0 else "right") if axis == 0 else ("down" if shift > 0 else "up")
+        prof = planner.plan(abs(shift), direction, start_deg=a, t0=0.0)
+        moving.update({m: prof.segments[m] for m in agonist_antagonist(direction, planner.sim.eye)})
+        plans.append(prof.info)
+    if not plans:
+        return None
+    return moving, {"kind": "gaze_shift", "start_deg": list(start), "target_deg": list(target), "plans": plans}
+
+
+def onset_profile(shift, current):
+    """A planned shift as played from its onset: every muscle starts from `current` (what is
+    published at the onset, so the profile continues what the eye holds), the moving ones follow
+    their plan from there, the others hold."""
+    moving, info = shift
+    segments = {}
+    for m, a in current.items():
+        seg = PulseStep(float(a))
+        if m in moving:
+            seg = PulseStep(**{**vars(moving[m]), "base": float(a)})
+        segments[m] = seg
+    return ActivationProfile(segments, info)
+
+
 class SaccadeGenerator(Node):
     def __init__(self):
         super().__init__("saccade_generator")
         d = self.declare_parameter
-        for name in ("model", "parameter_set", "eye"):  # the node's, with the node's defaults
+        for name in ("model", "parameter_set", "backend", "rom", "eye"):  # the node's, with the node's defaults
             d(name, BY_NAME[name].default, ParameterDescriptor(description="the node's: " + BY_NAME[name].description,
                                                                read_only=True))
-        d("mode", "pulse_step", ParameterDescriptor(description="pulse_step | paper_ramp", read_only=True))
+        d("eyes", [self.get_parameter("eye").value],
+          ParameterDescriptor(description="eyes driven with conjugate targets (default [eye])", read_only=True))
+        d("mode", "pulse_step", ParameterDescriptor(description="pulse_step | paper_ramp | live (live targets only)",
+                                                    read_only=True))
         d("axis", "horizontal", ParameterDescriptor(description="horizontal | vertical", read_only=True))
         d("targets_deg", [-10.0], ParameterDescriptor(description="gaze positions along the axis, "
                                                                         "+left/+down", read_only=True))
@@ -77,7 +192,11 @@ class SaccadeGenerator(Node):
         d("start_delay", 0.05, _range(0.0, 60.0, "s of simulated time before the first saccade"))
         d("interval", 0.3, _range(0.05, 60.0, "s of simulated time between saccade onsets"))
         d("repeat", False, ParameterDescriptor(description="cycle through the targets forever"))
-        d("topic", "/eye_dynamics/activations", ParameterDescriptor(read_only=True))
+        d("topic", "/eye_dynamics/activations", ParameterDescriptor(
+            description="activations topic of the node; {eye} is replaced by the eye's name", read_only=True))
+        d("joint_states_topic", "/eye_dynamics/joint_states", ParameterDescriptor(
+            description="the node's ~/joint_states (the eye's position); {eye} is replaced by the eye's name",
+            read_only=True))
         d("burst_gain", BURST_GAIN, _range(0.01, 1.0, "agonist burst above its step: gain x (1 - exp(-A / "
                                                      "burst_scale_deg)), at most activation 1"))
         d("burst_scale_deg", BURST_SCALE_DEG, _range(0.5, 90.0, "deg, amplitude scale of the burst's saturation"))
@@ -87,64 +206,99 @@ class SaccadeGenerator(Node):
                                                            "false: pulse_fraction x main-sequence duration",
                                               read_only=True))
         p = {n: self.get_parameter(n).value for n in
-             ("model", "parameter_set", "eye", "mode", "axis", "targets_deg", "amplitude_deg", "direction",
-              "start_delay", "interval", "repeat", "topic", "burst_gain", "burst_scale_deg", "pulse_fraction",
-              "slide_tau", "search")}
-        for name, allowed in (("mode", ("pulse_step", "paper_ramp")), ("axis", ("horizontal", "vertical")),
-                              ("eye", ("left", "right"))):
+             ("model", "parameter_set", "backend", "rom", "eye", "eyes", "mode", "axis", "targets_deg",
+              "amplitude_deg", "direction", "start_delay", "interval", "repeat", "topic", "joint_states_topic",
+              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search")}
+        p["eyes"] = list(p["eyes"])
+        for name, allowed in (("mode", ("pulse_step", "paper_ramp", "live")), ("axis", ("horizontal", "vertical")),
+                              ("eye", ("left", "right")), ("backend", BY_NAME["backend"].choices)):
             if p[name] not in allowed:
                 raise ValueError(f"parameter {name} must be one of {allowed}, got {p[name]!r}")
+        if not p["eyes"] or any(e not in ("left", "right") for e in p["eyes"]) or len(set(p["eyes"])) < len(p["eyes"]):
+            raise ValueError(f"parameter eyes must list distinct eyes out of 'left', 'right', got {p['eyes']}")
+        if len(p["eyes"]) > 1 and not all("{eye}" in p[t] for t in ("topic", "joint_states_topic")):
+            raise ValueError("with several eyes, topic and joint_states_topic need {eye} (one topic per eye), got "
+                             f"{p['topic']!r}, {p['joint_states_topic']!r}")
         if p["direction"] not in ("", "left", "right", "up", "down"):
             raise ValueError(f"parameter direction must be left, right, up or down, got {p['direction']!r}")
         self.p = p
         log = self.get_logger()
-        log.info(f"building the {p['model']} model ({p['parameter_set']}) to plan with; the first start on a "
-                 "model computes its resting equilibrium (~30 s on coarse), later starts read it from the cache")
-        self.sim = Simulation(p["model"], p["parameter_set"], p["eye"], progress=log_reporter(
-            log.info, f"resting equilibrium, static solves (at most {REST_SOLVES_MAX})", REST_SOLVES_MAX,
-            every_s=PROGRESS_EVERY_S))
-        self.muscles = self.sim.muscles
-        self.sequence = self._plan()
+        self.eyes = []
+        for name in p["eyes"]:
+            log.info(f"building the {p['model']} model ({p['parameter_set']}, {name} eye, backend {p['backend']}) "
+                     "to plan with; the first start on a model computes its resting equilibrium (~30 s on coarse), "
+                     "later starts read it from the cache")
+            sim = Simulation(p["model"], p["parameter_set"], name, backend=p["backend"], rom=p["rom"] or None,
+                             progress=log_reporter(log.info, f"resting equilibrium, static solves (at most "
+                                                             f"{REST_SOLVES_MAX})", REST_SOLVES_MAX,
+                                                   every_s=PROGRESS_EVERY_S))
+            planner = SaccadePlanner(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
+                                     pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
+            self.eyes.append(Eye(name, sim, planner))
+        self.muscles = self.eyes[0].muscles
+        for eye in self.eyes:
+            eye.sequence = self._plan(eye)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        self.pub = self.create_publisher(Float64MultiArray, p["topic"], qos)
-        self.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST))
-        self.offset = 0.0
+        self.by_clock = len(self.eyes) == 1
+        for eye in self.eyes:
+            eye.pub = self.create_publisher(Float64MultiArray, p["topic"].replace("{eye}", eye.name), qos)
+            self.create_subscription(JointState, p["joint_states_topic"].replace("{eye}", eye.name),
+                                     lambda msg, eye=eye: self._on_joint_states(eye, msg), qos)
+        if self.by_clock:
+            self.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(
+                depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST))
+        self.frames = (("head",) if len(self.eyes) > 1 else ()) + tuple(defaults_for_eye(e.name)["frame_id"]
+                                                                        for e in self.eyes)
+        self.create_subscription(Vector3Stamped, "~/gaze_target", self._on_target, qos)
         self.done = False
-        self.last_t = None
-        self._progress = None
-        self.get_logger().info(f"ready: {len(self.sequence.items)} movement(s), waiting for /clock")
+        self.live_used = p["mode"] == "live"   # live targets keep the generator running
+        # live planning: the executor thread queues targets (latest wins), the worker plans
+        self._cond = threading.Condition()
+        self._pending = None    # (yaw, pitch, arrival wall time)
+        self._ready = None      # ({eye name: profile}, target, arrival, planning s)
+        self._stop = False
+        self._announce = None   # (target, arrival, planning s, t_start) until its first publication
+        self.latencies = []     # wall s from each live target's arrival to its first activation
+        self._worker = threading.Thread(target=self._plan_live, name="live_targets", daemon=True)
+        self._worker.start()
+        n = len(self.eyes[0].sequence.items)
+        self.get_logger().info(f"ready: {n} movement(s), live targets on {self.resolve_topic_name('~/gaze_target')}, "
+                               f"waiting for {'/clock' if self.by_clock else 'the eyes ~/joint_states'}")
 
-    def _plan(self):
-        p, sim = self.p, self.sim
+    # ------------------------------------------------------------------ parameter targets
+    def _plan(self, eye):
+        p, sim, planner = self.p, eye.sim, eye.planner
         rest = sim.rest_activations
+        eye.start_delay = p["start_delay"]
+        if p["mode"] == "live":
+            return Sequence([], rest)
         if p["mode"] == "paper_ramp":
             # the paper's increment (w_a 0.1129 -> 0.5 in 20 ms) from the MR's resting value,
             # as the saccade experiment runs it (the printed start is below the pretensioned rest)
             a0 = rest["MR"]
             ramp = paper_ramp(rest, start=a0, end=min(1.0, a0 + (0.5 - 0.1129)), t0=p["start_delay"])
-            self.period, self.final = 0.0, 0.0
             return Sequence([(p["start_delay"], ramp)], rest)
-        planner = SaccadePlanner(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
-                                 pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
         log = self.get_logger()
+        axis = p["axis"]
         if p["targets_deg"]:
             targets = list(p["targets_deg"])
         else:
+            # toward the nose of the `eye` parameter's eye (conjugate: the same for every eye)
             direction = p["direction"] or ("right" if p["eye"] == "left" else "left")
             sign = 1.0 if direction in ("left", "down") else -1.0
             targets = [sign * p["amplitude_deg"]]
-            p["axis"] = "horizontal" if direction in ("left", "right") else "vertical"
+            axis = "horizontal" if direction in ("left", "right") else "vertical"
         items, pos, t0 = [], 0.0, p["start_delay"]
         for target in targets:
             shift = target - pos
             if abs(shift) < 1e-6:
                 continue
-            if p["axis"] == "horizontal":
+            if axis == "horizontal":
                 direction = "left" if shift > 0 else "right"
             else:
                 direction = "down" if shift > 0 else "up"
-            what = f"planning {abs(shift):.1f} deg {direction} from {pos:+.1f} deg"
+            what = f"planning {abs(shift):.1f} deg {direction} from {pos:+.1f} deg" + (
+                f" ({eye.name} eye)" if len(self.eyes) > 1 else "")
             log.info(what + (f" (a search of at most {planner.max_trials} trial simulations of the saccade)"
                              if p["search"] else ""))
             # the planner counts its FE solves (static solves and time steps); how many a search
@@ -155,33 +309,137 @@ class SaccadeGenerator(Node):
             except OutOfRange as e:
                 raise ValueError(f"target {target:+.1f} deg: {e}") from None
             pos, t0 = target, t0 + p["interval"]
-        self.period = t0 - p["start_delay"]  # one pass through the targets
-        self.final = pos
+        if p["repeat"] and abs(pos) < 1e-9:
+            # the pass ends where it began (primary), so it can be repeated as is
+            eye.period = t0 - p["start_delay"]
         return Sequence(items, rest)
 
+    # ------------------------------------------------------------------ live targets
+    def _on_target(self, msg):
+        arrival = time.monotonic()
+        try:
+            yaw, pitch = gaze_target_angles(msg.vector, msg.header.frame_id, self.frames)
+        except ValueError as e:
+            self.get_logger().error(f"{e}; target dropped")
+            return
+        missing = [e.name for e in self.eyes if e.position is None]
+        if missing:
+            self.get_logger().error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg: no joint_states from the "
+                                    f"{', '.join(missing)} eye yet, so no start position; target dropped")
+            return
+        self.live_used = True
+        with self._cond:
+            if self._pending is not None:
+                self.get_logger().warning(f"gaze target ({self._pending[0]:+.2f}, {self._pending[1]:+.2f}) deg "
+                                          "superseded by a newer one before its planning started")
+            self._pending = (yaw, pitch, arrival)
+            self._cond.notify_all()
+        self.get_logger().info(f"gaze target: yaw {yaw:+.2f} deg, pitch {pitch:+.2f} deg (+left, +down)")
+
+    def _start_of(self, eye, axis):
+        """The planning start on one axis: the measured position, or the last planned target when
+        within the planner's landing tolerance of it (its step is cached: no static solves)."""
+        measured = eye.position[axis]
+        if eye.last_target is not None and abs(measured - eye.last_target[axis]) <= eye.planner.landing_tolerance_deg:
+            return eye.last_target[axis]
+        return round(measured, 1)
+
+    def _plan_live(self):
+        """Worker thread: plan the latest pending target for every eye (each on its own model)."""
+        log = self.get_logger()
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._stop or self._pending is not None)
+                if self._stop:
+                    return
+                yaw, pitch, arrival = self._pending
+                self._pending = None
+            began = time.monotonic()
+            shifts = {}
+            try:
+                for eye in self.eyes:
+                    start = (self._start_of(eye, 0), self._start_of(eye, 1))
+                    what = f"planning gaze ({yaw:+.2f}, {pitch:+.2f}) deg from ({start[0]:+.2f}, {start[1]:+.2f})" + (
+                        f" ({eye.name} eye)" if len(self.eyes) > 1 else "")
+                    log.info(what)
+                    eye.planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)
+                    shifts[eye.name] = plan_gaze_shift(eye.planner, start, (yaw, pitch))
+            except OutOfRange as e:
+                log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is out of reach: {e}; target dropped")
+                continue
+            except Exception as e:  # noqa: BLE001 - a failed plan drops the target, the generator keeps running
+                log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg: planning failed ({type(e).__name__}: {e}); "
+                          "target dropped")
+                continue
+            if all(shift is None for shift in shifts.values()):
+                log.info(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is within {MIN_SHIFT_DEG} deg of the current "
+                         "gaze: nothing to do")
+                continue
+            with self._cond:
+                self._ready = (shifts, (yaw, pitch), arrival, time.monotonic() - began)
+
+    def _install_ready(self):
+        """On a tick: start a planned live target at the same simulation time for every eye (the
+        latest time any eye has reached: the others start when they get there)."""
+        with self._cond:
+            ready, self._ready = self._ready, None
+        if ready is None:
+            return
+        shifts, target, arrival, planning = ready
+        t_start = max(e.last_t for e in self.eyes if e.last_t is not None)
+        for eye in self.eyes:
+            if shifts[eye.name] is not None:
+                current = eye.activations(t_start)
+                eye.live.append(Shifted(onset_profile(shifts[eye.name], current), t_start))
+                del eye.live[:-2]  # the one before plays on while this eye has not reached t_start
+            eye.last_target = target
+        self._announce = (target, arrival, planning, t_start)
+
+    # ------------------------------------------------------------------ ticks
     def _on_clock(self, msg):
-        now = msg.clock.sec + 1e-9 * msg.clock.nanosec
-        if self.last_t is None or now < self.last_t - 1e-9:
+        self._tick(self.eyes[0], msg.clock.sec + 1e-9 * msg.clock.nanosec)
+
+    def _on_joint_states(self, eye, msg):
+        if len(msg.position) >= 2 and all(math.isfinite(v) for v in msg.position[:2]):
+            eye.position = (math.degrees(msg.position[0]), math.degrees(msg.position[1]))
+        if not self.by_clock:
+            self._tick(eye, msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+
+    def _tick(self, eye, now):
+        if eye.last_t is None or now < eye.last_t - 1e-9:
             # the schedule starts at the first tick seen (planning may take longer than the node
-            # has been running), and starts over when the node is reset (its clock jumps back)
-            self.offset = now
-            self._progress = None if self.p["repeat"] else log_reporter(
-                self.get_logger().info, "sequence, simulated s", round(self.sequence.end + 0.1, 6),
-                every_s=PROGRESS_EVERY_S)
-        self.last_t = now
-        t = now - self.offset
-        if self._progress is not None:
-            self._progress(round(t, 6))
-        local = t
-        if self.p["repeat"] and self.period > 0 and abs(self.final) < 1e-9:
-            # the pass ends where it began (primary), so it can be repeated as is
-            local = self.p["start_delay"] + (t - self.p["start_delay"]) % self.period if t > self.p["start_delay"] else t
-        a = self.sequence(local)
+            # has been running), and starts over when the node is reset (its clock jumps back,
+            # its eye back to primary: live targets played so far are dropped)
+            eye.offset = now
+            eye.live.clear()
+            eye.last_target = None
+            eye.progress = None if self.p["repeat"] or self.p["mode"] == "live" else log_reporter(
+                self.get_logger().info, "sequence, simulated s" + (f" ({eye.name} eye)" if len(self.eyes) > 1 else ""),
+                round(eye.sequence.end + 0.1, 6), every_s=PROGRESS_EVERY_S)
+        eye.last_t = now
+        self._install_ready()
+        if eye.progress is not None:
+            eye.progress(round(min(now - eye.offset, eye.sequence.end + 0.1), 6))
+        a = eye.activations(now)
         out = Float64MultiArray()
-        out.data = [float(a[m]) for m in self.muscles]
-        self.pub.publish(out)
-        if not self.p["repeat"] and t > self.sequence.end + 0.1:
+        out.data = [float(a[m]) for m in eye.muscles]
+        eye.pub.publish(out)
+        if self._announce is not None and now >= self._announce[3]:
+            (yaw, pitch), arrival, planning, t_start = self._announce
+            self._announce = None
+            self.latencies.append(time.monotonic() - arrival)
+            self.get_logger().info(
+                f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg: saccade starts at t = {t_start:.3f} s; first activation "
+                f"published {self.latencies[-1]:.3f} s after the target arrived (planning {planning:.3f} s)")
+        if not self.live_used and not self.p["repeat"] and all(
+                e.last_t is not None and e.last_t - e.offset > e.sequence.end + 0.1 for e in self.eyes):
             self.done = True
+
+    def stop(self):
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        self._worker.join(timeout=5.0)
 
 
 def main(argv=None):
@@ -203,6 +461,7 @@ def main(argv=None):
         return 2
     finally:
         if node is not None:
+            node.stop()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
