@@ -79,7 +79,8 @@ def gaze_target_angles(vector, frame_id, frames):
     x, y, z = v / n
     if not x > 0:
         raise ValueError(f"gaze target {v.tolist()} is not in front of the eye (x must be > 0 in the orbit frame)")
-    return math.degrees(math.atan2(y, x)), math.degrees(math.asin(-z))
+    # to 1e-4 deg, the planner's resolution (it caches step activations per target at that rounding)
+    return round(math.degrees(math.atan2(y, x)), 4), round(math.degrees(math.asin(-z)), 4)
 
 
 class Sequence:
@@ -174,8 +175,8 @@ def onset_profile(shift, current):
 
 
 class SaccadeGenerator(Node):
-    def __init__(self):
-        super().__init__("saccade_generator")
+    def __init__(self, **kwargs):
+        super().__init__("saccade_generator", **kwargs)
         d = self.declare_parameter
         for name in ("model", "parameter_set", "backend", "rom", "eye"):  # the node's, with the node's defaults
             d(name, BY_NAME[name].default, ParameterDescriptor(description="the node's: " + BY_NAME[name].description,
@@ -257,6 +258,7 @@ class SaccadeGenerator(Node):
         self._pending = None    # (yaw, pitch, arrival wall time)
         self._ready = None      # ({eye name: profile}, target, arrival, planning s)
         self._stop = False
+        self._busy = False      # the worker is planning
         self._announce = None   # (target, arrival, planning s, t_start) until its first publication
         self.latencies = []     # wall s from each live target's arrival to its first activation
         self._worker = threading.Thread(target=self._plan_live, name="live_targets", daemon=True)
@@ -345,38 +347,47 @@ class SaccadeGenerator(Node):
         return round(measured, 1)
 
     def _plan_live(self):
-        """Worker thread: plan the latest pending target for every eye (each on its own model)."""
-        log = self.get_logger()
+        """Worker thread: plan the latest pending target, one after another."""
         while True:
             with self._cond:
                 self._cond.wait_for(lambda: self._stop or self._pending is not None)
                 if self._stop:
                     return
                 yaw, pitch, arrival = self._pending
-                self._pending = None
-            began = time.monotonic()
-            shifts = {}
+                self._pending, self._busy = None, True
             try:
-                for eye in self.eyes:
-                    start = (self._start_of(eye, 0), self._start_of(eye, 1))
-                    what = f"planning gaze ({yaw:+.2f}, {pitch:+.2f}) deg from ({start[0]:+.2f}, {start[1]:+.2f})" + (
-                        f" ({eye.name} eye)" if len(self.eyes) > 1 else "")
-                    log.info(what)
-                    eye.planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)
-                    shifts[eye.name] = plan_gaze_shift(eye.planner, start, (yaw, pitch))
-            except OutOfRange as e:
-                log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is out of reach: {e}; target dropped")
-                continue
-            except Exception as e:  # noqa: BLE001 - a failed plan drops the target, the generator keeps running
-                log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg: planning failed ({type(e).__name__}: {e}); "
-                          "target dropped")
-                continue
-            if all(shift is None for shift in shifts.values()):
-                log.info(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is within {MIN_SHIFT_DEG} deg of the current "
-                         "gaze: nothing to do")
-                continue
-            with self._cond:
-                self._ready = (shifts, (yaw, pitch), arrival, time.monotonic() - began)
+                self._plan_target(yaw, pitch, arrival)
+            finally:
+                with self._cond:
+                    self._busy = False
+
+    def _plan_target(self, yaw, pitch, arrival):
+        """Plan one target for every eye (each on its own model) and hand it to the ticks; a target
+        that cannot be planned is logged as an error and dropped."""
+        log = self.get_logger()
+        began = time.monotonic()
+        shifts = {}
+        try:
+            for eye in self.eyes:
+                start = (self._start_of(eye, 0), self._start_of(eye, 1))
+                what = f"planning gaze ({yaw:+.2f}, {pitch:+.2f}) deg from ({start[0]:+.2f}, {start[1]:+.2f})" + (
+                    f" ({eye.name} eye)" if len(self.eyes) > 1 else "")
+                log.info(what)
+                eye.planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)
+                shifts[eye.name] = plan_gaze_shift(eye.planner, start, (yaw, pitch))
+        except OutOfRange as e:
+            log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is out of reach: {e}; target dropped")
+            return
+        except Exception as e:  # noqa: BLE001 - a failed plan drops the target, the generator keeps running
+            log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg: planning failed ({type(e).__name__}: {e}); "
+                      "target dropped")
+            return
+        if all(shift is None for shift in shifts.values()):
+            log.info(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is within {MIN_SHIFT_DEG} deg of the current "
+                     "gaze: nothing to do")
+            return
+        with self._cond:
+            self._ready = (shifts, (yaw, pitch), arrival, time.monotonic() - began)
 
     def _install_ready(self):
         """On a tick: start a planned live target at the same simulation time for every eye (the

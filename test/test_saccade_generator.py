@@ -45,7 +45,8 @@ def _run(ros, params, t_end, timeout=300):
                                    lambda m: got.append((state["t"], list(m.data))),
                                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN))
-    cmd = [str(EXE), "--ros-args", "-p", "topic:=/gen_test/activations"] + [a for p in params for a in ("-p", p)]
+    cmd = [str(EXE), "--ros-args", "-p", "topic:=/gen_test/activations", "-p", "backend:=fe"] + [
+        a for p in params for a in ("-p", p)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -106,3 +107,272 @@ def test_pulse_step_is_the_planners_profile(ros):
     peak = max(got, key=lambda g: g[1][1])
     assert peak[1][1] == pytest.approx(expected.info["pulse_activation"]) and peak[1][0] == 0.0  # burst, inhibition
     assert peak[1][1] > expected(1.0)["MR"]  # the pulse exceeds the step
+
+
+# ------------------------------------------------------------------ live targets, in this process
+# The generator object on stand-ins for the Simulation and the planner (the ROS plumbing is under
+# test here, not the FE planner: that is test_saccade_planner.py and the process test above), its
+# callbacks called directly; published messages are kept by a stand-in publisher.
+
+MUSCLES = ("LR", "MR", "SR", "IR")
+REST = {"LR": 0.28, "MR": 0.24, "SR": 0.26, "IR": 0.23}
+REACH_DEG = 30.0
+
+
+class FakeSim:
+    built = []
+
+    def __init__(self, model, parameter_set, eye, backend=None, rom=None, progress=None):
+        self.muscles, self.rest_activations, self.eye = list(MUSCLES), dict(REST), eye
+        FakeSim.built.append(dict(model=model, parameter_set=parameter_set, eye=eye, backend=backend, rom=rom))
+
+
+class FakePlanner:
+    """The planner's interface: plan() gives a pulse-step of the direction's agonist and
+    antagonist (others at rest), OutOfRange past REACH_DEG."""
+    landing_tolerance_deg = 0.25
+    max_trials = 6
+
+    def __init__(self, sim, **settings):
+        self.sim, self.progress, self.calls = sim, None, []
+
+    def plan(self, amplitude_deg, direction, start_deg=0.0, t0=0.0):
+        from eye_orbit_core.saccade import ActivationProfile, OutOfRange, PulseStep, agonist_antagonist
+        self.calls.append((round(amplitude_deg, 6), direction, start_deg))
+        sign = 1.0 if direction in ("left", "down") else -1.0
+        if abs(start_deg + sign * amplitude_deg) > REACH_DEG:
+            raise OutOfRange(f"the recti reach {REACH_DEG} deg")
+        ag, ant = agonist_antagonist(direction, self.sim.eye)
+        segs = {m: PulseStep(REST[m]) for m in MUSCLES}
+        segs[ag] = PulseStep(REST[ag], t0, 0.9, t0 + 0.02, REST[ag] + 0.01 * amplitude_deg, 0.04)
+        segs[ant] = PulseStep(REST[ant], t0, 0.0, t0 + 0.02, REST[ant] - 0.005 * amplitude_deg, 0.04)
+        return ActivationProfile(segs, {"direction": direction, "amplitude_deg": amplitude_deg})
+
+
+class Kept:
+    def __init__(self):
+        self.data = []
+
+    def publish(self, msg):
+        self.data.append(list(msg.data))
+
+
+@pytest.fixture
+def generator(monkeypatch):
+    """make(**parameters) -> a SaccadeGenerator on the stand-ins, its publishers replaced by Kept."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from eye_orbit_ros import saccade_generator as sg
+    monkeypatch.setattr(sg, "Simulation", FakeSim)
+    monkeypatch.setattr(sg, "SaccadePlanner", FakePlanner)
+    FakeSim.built.clear()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN + 1)
+    made = []
+
+    def make(**params):
+        g = sg.SaccadeGenerator(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        for eye in g.eyes:
+            eye.pub = Kept()
+        made.append(g)
+        return g
+    yield make
+    for g in made:
+        g.stop()
+        g.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def joint_state(yaw_deg, pitch_deg, t):
+    from sensor_msgs.msg import JointState
+    msg = JointState(name=["left_eye_yaw", "left_eye_pitch", "left_eye_roll"],
+                     position=[np.radians(yaw_deg), np.radians(pitch_deg), 0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int(round((t - int(t)) * 1e9))
+    return msg
+
+
+def target(yaw_deg, pitch_deg, frame=""):
+    """The line of sight of Fick (yaw, pitch): (cos y cos p, sin y cos p, -sin p)."""
+    from geometry_msgs.msg import Vector3Stamped
+    y, p = np.radians(yaw_deg), np.radians(pitch_deg)
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = np.cos(y) * np.cos(p), np.sin(y) * np.cos(p), -np.sin(p)
+    return msg
+
+
+def vector(x, y, z, frame=""):
+    from geometry_msgs.msg import Vector3Stamped
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = x, y, z
+    return msg
+
+
+def wait_planned(g, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        with g._cond:
+            if g._ready is not None:
+                return
+        time.sleep(0.005)
+    pytest.fail("the live target was not planned")
+
+
+def wait_idle(g, timeout=10.0):
+    """Until the worker has taken every target and finished with it (planned, dropped or refused)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        with g._cond:
+            if g._pending is None and not g._busy:
+                return
+        time.sleep(0.005)
+    pytest.fail("the worker did not finish")
+
+
+def tick(g, t, eye=None):
+    """One /clock tick (one eye) or one ~/joint_states stamp (several eyes) at t."""
+    if g.by_clock:
+        from builtin_interfaces.msg import Time
+        from rosgraph_msgs.msg import Clock
+        g._on_clock(Clock(clock=Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))))
+    else:
+        g._on_joint_states(eye, joint_state(*eye.position, t))
+
+
+def test_gaze_target_angles_are_the_nodes_fick_angles():
+    from eye_orbit_ros.saccade_generator import gaze_target_angles
+    for yaw, pitch in [(0.0, 0.0), (-10.0, 0.0), (12.0, -7.5), (3.0, 20.0)]:
+        assert np.allclose(gaze_target_angles(target(yaw, pitch).vector, "", ("left_orbit",)), (yaw, pitch))
+    assert np.allclose(gaze_target_angles(vector(2.0, 0.0, 0.0).vector, "left_orbit", ("left_orbit",)), (0, 0))
+    for v, frame, text in [((0.0, 0.0, 0.0), "", "zero vector"), ((np.nan, 0.0, 0.0), "", "not finite"),
+                           ((1.0, np.inf, 0.0), "", "not finite"), ((-1.0, 0.1, 0.0), "", "not in front"),
+                           ((0.0, 1.0, 0.0), "", "not in front"), ((1.0, 0.0, 0.0), "camera", "frame 'camera'")]:
+        with pytest.raises(ValueError, match=text):
+            gaze_target_angles(vector(*v).vector, frame, ("left_orbit",))
+
+
+def test_live_target_plans_from_the_current_position_and_starts_at_the_next_tick(generator):
+    g = generator(mode="live", backend="fe", rom="/some/rom.npz")
+    assert FakeSim.built == [dict(model="coarse", parameter_set="calibrated", eye="left", backend="fe",
+                                  rom="/some/rom.npz")]
+    (eye,) = g.eyes
+    g._on_joint_states(eye, joint_state(2.03, 0.0, 0.0))  # the eye holds 2 deg left
+    for k in range(5):
+        tick(g, 0.001 * k)
+    assert eye.pub.data == [[REST[m] for m in MUSCLES]] * 5  # live mode: rest until a target comes
+    g._on_target(target(-3.0, 0.0))
+    wait_planned(g)
+    assert eye.planner.calls == [(5.0, "right", 2.0)]  # from the measured position (0.1 deg), 5 deg right
+    t_start = 0.006
+    for k in range(6, 60):
+        tick(g, 0.001 * k)
+    planned = FakePlanner(FakeSim("coarse", "calibrated", "left")).plan(5.0, "right")
+    for k, got in zip(range(6, 60), eye.pub.data[5:]):
+        want = planned(0.001 * k - t_start)
+        assert np.allclose(got, [want[m] for m in MUSCLES], atol=1e-12), (k, got, want)
+    assert eye.pub.data[5] == [REST[m] for m in MUSCLES]  # the onset continues what was held
+    assert len(g.latencies) == 1 and 0 < g.latencies[0] < 10
+    # the next target starts from the landing, counted as the last target when within 0.25 deg of it
+    g._on_joint_states(eye, joint_state(-2.9, 0.0, 0.06))
+    g._on_target(target(-3.0, 4.0))  # down only: the vertical recti move, the horizontal ones hold
+    wait_planned(g)
+    assert eye.planner.calls[1:] == [(4.0, "down", 0.0)]
+    held = eye.activations(0.061)  # what the first saccade's profile gives at the next tick, the onset
+    tick(g, 0.061)
+    for k in range(62, 100):
+        tick(g, 0.001 * k)
+    last = dict(zip(MUSCLES, eye.pub.data[-1]))
+    assert last["LR"] == held["LR"] and last["MR"] == held["MR"]  # the horizontal hold is kept
+    assert last["IR"] > REST["IR"] > last["SR"]  # looking down: IR up, SR down
+    # a shift while the last one's activations still slide starts from them, not from the plan's
+    # base (what holding the start would take), so the onset does not jump
+    g._on_joint_states(eye, joint_state(-3.1, 4.05, 0.1))
+    g._on_target(target(2.0, 4.0))
+    wait_planned(g)
+    assert eye.planner.calls[2:] == [(5.0, "left", -3.0)]
+    held = eye.activations(0.1)
+    assert held["MR"] != pytest.approx(REST["MR"], abs=1e-3)  # the plan's base would be a jump
+    tick(g, 0.1)
+    assert eye.pub.data[-1] == [held[m] for m in MUSCLES]
+    tick(g, 0.105)
+    assert eye.pub.data[-1][0] == pytest.approx(0.9) and eye.pub.data[-1][1] == 0.0  # LR burst, MR silent
+
+
+def test_oblique_target_superposes_the_two_axes(generator):
+    g = generator(mode="live", backend="fe")
+    (eye,) = g.eyes
+    g._on_joint_states(eye, joint_state(0.0, 0.0, 0.0))
+    tick(g, 0.0)
+    g._on_target(target(6.0, -4.0))  # left and up
+    wait_planned(g)
+    assert eye.planner.calls == [(6.0, "left", 0.0), (4.0, "up", 0.0)]
+    for k in range(1, 40):
+        tick(g, 0.001 * k)
+    pulse = dict(zip(MUSCLES, eye.pub.data[10]))  # 9 ms after the onset: in the pulse
+    assert pulse["LR"] == pytest.approx(0.9) and pulse["MR"] == 0.0  # left eye, gaze left: LR agonist
+    assert pulse["SR"] == pytest.approx(0.9) and pulse["IR"] == 0.0  # up: SR agonist
+
+
+def test_bad_live_targets_are_errors_and_the_generator_keeps_going(generator, capfd):
+    g = generator(mode="live", backend="fe")
+    (eye,) = g.eyes
+    g._on_target(target(-3.0, 0.0))  # no joint_states yet
+    g._on_joint_states(eye, joint_state(0.0, 0.0, 0.0))
+    tick(g, 0.0)
+    for bad in (vector(0.0, 0.0, 0.0), vector(np.nan, 0.0, 0.0), vector(-1.0, 0.0, 0.0),
+                vector(1.0, 0.0, 0.0, frame="camera")):
+        g._on_target(bad)
+    g._on_target(target(-40.0, 0.0))  # beyond the recti's reach: the planner says OutOfRange
+    wait_idle(g)
+    assert eye.planner.calls == [(40.0, "right", 0.0)]
+    for k in range(1, 5):
+        tick(g, 0.001 * k)
+    assert eye.pub.data == [[REST[m] for m in MUSCLES]] * 5 and eye.live == []  # held, nothing started
+    g._on_target(target(-3.0, 0.0))
+    wait_planned(g)
+    tick(g, 0.005)
+    tick(g, 0.010)
+    assert eye.pub.data[-1][1] > REST["MR"] and eye.pub.data[-1][0] == 0.0  # a saccade right started
+    err = capfd.readouterr().err
+    for text in ["no joint_states from the left eye yet", "is the zero vector", "is not finite",
+                 "is not in front of the eye", "in frame 'camera'", "(-40.00, +0.00) deg is out of reach: the recti "
+                 "reach 30.0 deg; target dropped", "first activation published"]:
+        assert text in err, (text, err)
+    assert err.count("[ERROR]") == 6, err
+
+
+def test_two_eyes_conjugate_targets_start_together_on_each_eyes_time(generator):
+    g = generator(mode="live", backend="fe", eyes=["left", "right"], topic="/{eye}_eye/eye_dynamics/activations",
+                  joint_states_topic="/{eye}_eye/eye_dynamics/joint_states")
+    left, right = g.eyes
+    assert not g.by_clock and [e.sim.eye for e in g.eyes] == ["left", "right"]
+    topics = {name for name, _ in g.get_topic_names_and_types()} | {
+        s.topic_name for s in g.subscriptions}
+    assert {"/left_eye/eye_dynamics/joint_states", "/right_eye/eye_dynamics/joint_states",
+            "/saccade_generator/gaze_target"} <= topics and "/clock" not in topics
+    left.position, right.position = (0.0, 0.0), (0.0, 0.0)
+    for k in range(11):
+        tick(g, 0.001 * k, left)   # the left node is at 10 ms
+    for k in range(9):
+        tick(g, 0.001 * k, right)  # the right one behind, at 8 ms
+    g._on_target(target(-5.0, 0.0, frame="head"))  # conjugate: both eyes look 5 deg right
+    wait_planned(g)
+    tick(g, 0.011, left)  # the plan is installed here: both start at 11 ms, each eye's own time
+    for k in range(12, 40):
+        tick(g, 0.001 * k, left)
+    for k in range(9, 40):
+        tick(g, 0.001 * k, right)
+    assert left.planner.calls == right.planner.calls == [(5.0, "right", 0.0)]
+    # left eye looking right: MR agonist; right eye looking right: LR agonist (abduction)
+    (lt,), (rt,) = [[k for k, a in enumerate(e.pub.data) if a != [REST[m] for m in MUSCLES]][:1] for e in g.eyes]
+    assert lt == 12 and rt == 12  # first changed value at 12 ms on both (11 ms: the onset, at the held values)
+    l10, r10 = dict(zip(MUSCLES, left.pub.data[20])), dict(zip(MUSCLES, right.pub.data[20]))
+    assert l10["MR"] == pytest.approx(0.9) and l10["LR"] == 0.0
+    assert r10["LR"] == pytest.approx(0.9) and r10["MR"] == 0.0
+
+
+def test_several_eyes_need_a_topic_per_eye(generator):
+    with pytest.raises(ValueError, match=r"need \{eye\}"):
+        generator(mode="live", eyes=["left", "right"])
