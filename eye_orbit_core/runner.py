@@ -123,10 +123,7 @@ class Runner:
         self._stats = deque(maxlen=STATS_KEPT)  # (wall_time, iterations, residual, substeps) per step
         self._last = None                       # last StepReport
         self._last_output_ns = 0
-        # a reduced backend says when its state leaves the envelope it was trained on (the FE
-        # backend never does; stand-ins in tests may not have the method)
-        self._envelope_check = getattr(sim, "envelope_warnings", lambda: [])
-        self._envelope = ()
+        self._envelope = ()        # Simulation.envelope_warnings() after the last step
         self._starts = deque()                  # (wall, sim time) at each paced step start
         self._step_index = 0
         self._warned = {}
@@ -346,7 +343,10 @@ class Runner:
             msg = f"the step to t = {sim.t:.6f} s left a non-finite state; paused (call ~/reset)"
             return self._fail(msg, msg)
         self._step_index += 1
-        envelope = tuple(self._envelope_check())
+        # a reduced backend says when its state leaves the envelope it was trained on (the FE
+        # backend never does; the tests' stand-in simulations do not have the method)
+        check = getattr(sim, "envelope_warnings", None)
+        envelope = tuple(check()) if check is not None else ()
         if envelope:
             self._warn("envelope", f"t = {sim.t:.6f} s: outside the reduced model's training envelope: "
                        + "; ".join(envelope))

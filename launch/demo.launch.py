@@ -26,7 +26,7 @@ DEMO = {
     # jumps of a maximal burst are too violent for the solver (docs/validation.md)
     "output_rate_hz": "1000.0",
 }
-SHARED = ("model", "parameter_set", "eye")  # the generator plans on the node's model
+SHARED = ("model", "parameter_set", "eye", "backend", "rom")  # the generator plans on the node's model
 
 
 def generate_launch_description():

@@ -55,7 +55,7 @@ def generate_launch_description():
         output="screen",
         emulate_tty=True,
         parameters=[{name: ParameterValue(LaunchConfiguration(name), value_type=str) for name in SHARED}
-                    | {"mode": "live", "eyes": list(EYES),
+                    | {"search": ParameterValue(LaunchConfiguration("search"), value_type=bool), "mode": "live", "eyes": list(EYES),
                        "topic": "/{eye}_eye/eye_dynamics/activations",
                        "joint_states_topic": "/{eye}_eye/eye_dynamics/joint_states"}],
     )
@@ -65,6 +65,9 @@ def generate_launch_description():
         DeclareLaunchArgument("real_time_factor", default_value="0.02",
                               description="simulated s per wall s of both nodes (0 = as fast as possible)"),
         DeclareLaunchArgument("log_enabled", default_value="false", description=BY_NAME["log.enabled"].description),
+        DeclareLaunchArgument("search", default_value="true",
+                              description="the generator searches each pulse on the model from primary gaze (with "
+                                          "the FE backend minutes per target); false: the main-sequence rule"),
         DeclareLaunchArgument("log_dir", default_value="bags",
                               description="each node records into <log_dir>/<eye>_eye/ (timestamped files)"),
     ]

@@ -48,6 +48,8 @@ DT = 1e-3
 def start_node(bag_dir, *params, domain=DOMAIN):
     require(EXE, "colcon-installed eye_dynamics")
     args = [str(EXE), "--ros-args"]
+    if not any(p.startswith("backend:=") for p in params):
+        params = ("backend:=fe",) + params  # the FE model: its behaviour is what these tests know
     for p in params:
         args += ["-p", p]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
@@ -286,7 +288,7 @@ def test_launch_files_name_real_parameters(node, probe):
     from eye_orbit_ros.parameters import BY_NAME
     names = set(probe.call(ListParameters, f"{NS}/list_parameters", ListParameters.Request()).result.names)
     launched = run_launch_file("eye_dynamics.launch.py")
-    (node_action,) = launched.nodes
+    (node_action,) = [n for n in launched.nodes if n["executable"] == "eye_dynamics"]
     params = node_action["parameters"][0]
     assert set(params) <= names and {"real_time_factor", "log.enabled", "log.path", "publish_markers"} <= set(params)
     res = probe.call(GetParameters, f"{NS}/get_parameters", GetParameters.Request(names=["command_timeout",
@@ -583,6 +585,7 @@ def local_node(tmp_path):
     nodes = []
 
     def make(**params):
+        params.setdefault("backend", "fe")
         n = EyeDynamics(autostart=False, context=ctx,
                         parameter_overrides=[Parameter(k.replace("__", "."), value=v) for k, v in params.items()])
         nodes.append(n)
@@ -646,6 +649,29 @@ def test_solver_failure_pauses_with_error_until_reset(local_node, tmp_path):
     assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
 
 
+def test_diagnostics_name_the_backend_and_warn_outside_the_envelope(local_node):
+    """/diagnostics say which backend runs and WARN, with the simulation's message, while
+    Simulation.envelope_warnings() reports the reduced state outside its training envelope (the
+    report is injected here: the FE backend never leaves an envelope)."""
+    node = local_node()
+    sim = node.sim
+    assert node.runner.step()[0]
+    st = node.diagnostics()[0].status[0]
+    kv = {k.key: k.value for k in st.values}
+    assert st.level == DiagnosticStatus.OK and kv["backend"] == "fe" == sim.describe()["backend"]
+    assert kv["rom_file"] == "" and kv["envelope_warnings"] == ""
+    outside = "reduced coordinate q[3] = 2.41e-04 above the trained maximum 1.97e-04"
+    sim.envelope_warnings = lambda: [outside]
+    assert node.runner.step()[0]
+    st = node.diagnostics()[0].status[0]
+    kv = {k.key: k.value for k in st.values}
+    assert st.level == DiagnosticStatus.WARN and outside in st.message and "training envelope" in st.message
+    assert kv["envelope_warnings"] == outside and kv["state"] == "running"
+    sim.envelope_warnings = lambda: []  # back inside: OK again after the next step
+    assert node.runner.step()[0]
+    assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
+
+
 def test_command_timeout_rest_is_applied_and_recorded(local_node, tmp_path):
     node = local_node(command_timeout=0.002, timeout_behavior="rest",
                       log__enabled=True, log__path=str(tmp_path / "timeout.mcap"))
@@ -700,7 +726,8 @@ def test_node_run_replays_bit_for_bit(local_node, tmp_path):
 class _Launch:
     """Stand-ins for the launch / launch_ros classes the launch files use, recording their
     arguments, and an evaluator that resolves LaunchConfigurations the way `ros2 launch` does
-    (declared defaults, overridden by the command line or an include's launch_arguments)."""
+    (declared defaults, overridden by the command line or an include's launch_arguments; groups
+    scope them and push their namespace; opaque functions run on the resolved configuration)."""
 
     class Obj:
         def __init__(self, *args, **kwargs):
@@ -711,10 +738,11 @@ class _Launch:
         mods = {}
         for name, classes in {
             "launch": ["LaunchDescription"],
-            "launch.actions": ["DeclareLaunchArgument", "IncludeLaunchDescription"],
+            "launch.actions": ["DeclareLaunchArgument", "IncludeLaunchDescription", "GroupAction", "LogInfo",
+                               "OpaqueFunction"],
             "launch.substitutions": ["LaunchConfiguration"],
             "launch.launch_description_sources": ["PythonLaunchDescriptionSource"],
-            "launch_ros.actions": ["Node"],
+            "launch_ros.actions": ["Node", "PushRosNamespace"],
             "launch_ros.parameter_descriptions": ["ParameterValue"],
             "launch_ros": [],
         }.items():
@@ -731,63 +759,143 @@ class _Launch:
             return text == "true"
         return typ(text)
 
-    def evaluate(self, path, arguments):
+    def evaluate(self, path, arguments, namespace=""):
         import runpy
         import sys
         saved = {k: sys.modules.get(k) for k in self.modules()}
         sys.modules.update(self.modules())
         try:
             ld = runpy.run_path(str(path))["generate_launch_description"]()
+            (entities,) = ld.args
+            config = {e.args[0] if e.args else e.kwargs["name"]: e.kwargs["default_value"]
+                      for e in entities if type(e).__name__ == "DeclareLaunchArgument"}
+            unknown = set(arguments) - set(config)
+            assert not unknown, f"{path.name}: no launch argument {unknown}"
+            config.update(arguments)
+            launched = type("Launched", (), {"nodes": [], "logs": []})()
+            self._walk(path, entities, config, namespace, launched)
         finally:
             for k, v in saved.items():
                 if v is None:
                     sys.modules.pop(k, None)
                 else:
                     sys.modules[k] = v
-        (entities,) = ld.args
-        config = {e.args[0] if e.args else e.kwargs["name"]: e.kwargs["default_value"]
-                  for e in entities if type(e).__name__ == "DeclareLaunchArgument"}
-        unknown = set(arguments) - set(config)
-        assert not unknown, f"{path.name}: no launch argument {unknown}"
-        config.update(arguments)
+        return launched
 
+    def _walk(self, path, entities, config, namespace, launched):
         def resolve(v):
+            if isinstance(v, list):  # launch_ros: with a substitution in it, one text; plain strings, a string array
+                subst = any(type(x).__name__ == "LaunchConfiguration" for x in v)
+                return "".join(resolve(x) for x in v) if subst else [resolve(x) for x in v]
             if type(v).__name__ == "LaunchConfiguration":
                 return config[v.args[0]]
             if type(v).__name__ == "ParameterValue":
                 return self.typed(resolve(v.args[0]), v.kwargs["value_type"])
             return v
-        nodes = []
         for e in entities:
             kind = type(e).__name__
             if kind == "Node":
                 params = {}
                 for d in e.kwargs.get("parameters", []):
                     params.update({k: resolve(v) for k, v in d.items()})
-                nodes.append(dict(e.kwargs, parameters=[params]))
+                launched.nodes.append(dict(e.kwargs, parameters=[params], namespace=namespace))
             elif kind == "IncludeLaunchDescription":
                 (source,) = e.args
                 included = Path(source.args[0])
                 assert included.parent == path.parent, included
-                nodes += self.evaluate(included, {k: resolve(v) for k, v in e.kwargs["launch_arguments"]}).nodes
-        return type("Launched", (), {"nodes": nodes})()
+                inner = self.evaluate(included, {k: resolve(v) for k, v in e.kwargs["launch_arguments"]}, namespace)
+                launched.nodes += inner.nodes
+                launched.logs += inner.logs
+            elif kind == "GroupAction":
+                (actions,) = e.args
+                ns = namespace
+                for a in actions:
+                    if type(a).__name__ == "PushRosNamespace":
+                        ns = f"{namespace}/{a.args[0]}".lstrip("/")
+                self._walk(path, [a for a in actions if type(a).__name__ != "PushRosNamespace"], dict(config), ns,
+                           launched)
+            elif kind == "OpaqueFunction":
+                context = type("Context", (), {"launch_configurations": dict(config)})()
+                self._walk(path, e.kwargs["function"](context), config, namespace, launched)
+            elif kind == "LogInfo":
+                launched.logs.append(e.kwargs["msg"])
 
 
 def run_launch_file(name, **arguments):
     return _Launch().evaluate(ROOT / "launch" / name, arguments)
 
 
-def test_eye_dynamics_launch_file_defaults_are_the_table():
+@pytest.fixture
+def ament(tmp_path, monkeypatch):
+    """robot_state_publisher(installed): an ament prefix where it is installed (True) or not."""
+    def set_installed(installed):
+        prefix = tmp_path / ("with" if installed else "without")
+        index = prefix / "share" / "ament_index" / "resource_index" / "packages"
+        index.mkdir(parents=True, exist_ok=True)
+        if installed:
+            (index / "robot_state_publisher").write_text("")
+            (prefix / "share" / "robot_state_publisher").mkdir(exist_ok=True)
+        monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    return set_installed
+
+
+def test_eye_dynamics_launch_file_defaults_are_the_table(ament):
     from eye_orbit_ros.parameters import PARAMETERS
-    (node,) = run_launch_file("eye_dynamics.launch.py").nodes
+    ament(False)
+    launched = run_launch_file("eye_dynamics.launch.py")
+    (node,) = launched.nodes
     assert node["executable"] == "eye_dynamics" and node["package"] == "eye_orbit_ros"
     assert node["parameters"][0] == {p.name: p.default for p in PARAMETERS if p.default is not None}
+    assert node["parameters"][0]["backend"] == "rom" and node["parameters"][0]["rom"] == ""
+    assert launched.logs == ["robot_state_publisher is not installed: no /tf for left_eye.urdf (apt install "
+                             "ros-jazzy-robot-state-publisher); starting the node alone"]
     (node,) = run_launch_file("eye_dynamics.launch.py", real_time_factor="0.05", log_enabled="true").nodes
     assert node["parameters"][0]["real_time_factor"] == 0.05 and node["parameters"][0]["log.enabled"] is True
 
 
-def test_demo_launch_file_includes_the_node_launch_file():
+@pytest.mark.parametrize("eye", ["left", "right"])
+def test_eye_dynamics_launch_file_starts_robot_state_publisher_with_the_eyes_description(ament, eye):
+    ament(True)
+    launched = run_launch_file("eye_dynamics.launch.py", eye=eye)
+    node, rsp = launched.nodes
+    assert node["parameters"][0]["eye"] == eye and not launched.logs
+    assert (rsp["package"], rsp["executable"]) == ("robot_state_publisher", "robot_state_publisher")
+    assert rsp["parameters"][0]["robot_description"] == (ROOT / "urdf" / f"{eye}_eye.urdf").read_text()
+    # its relative joint_states topic is the node's ~/joint_states, in whatever namespace both run
+    assert rsp["remappings"] == [("joint_states", f"{node['name']}/joint_states")] and rsp["namespace"] == ""
+
+
+def test_two_eyes_launch_file(ament):
     from eye_orbit_ros.parameters import PARAMETERS
+    ament(True)
+    launched = run_launch_file("two_eyes.launch.py", backend="fe", log_enabled="true")
+    nodes = launched.nodes
+    eyes = {n["namespace"]: n["parameters"][0] for n in nodes if n["executable"] == "eye_dynamics"}
+    assert set(eyes) == {"left_eye", "right_eye"}
+    for eye in ("left", "right"):
+        got = eyes[f"{eye}_eye"]
+        want = {p.name: p.default for p in PARAMETERS if p.default is not None}
+        want.update({"eye": eye, "backend": "fe", "real_time_factor": 0.02, "output_rate_hz": 1000.0,
+                     "log.enabled": True, "log.path": f"bags/{eye}_eye/", "publish_clock": eye == "left"})
+        assert got == want, eye  # joint_names and frame_id: the eye's defaults, as the URDF's
+    rsps = {n["namespace"]: n for n in nodes if n["executable"] == "robot_state_publisher"}
+    assert set(rsps) == {"left_eye", "right_eye"}
+    for rsp in rsps.values():
+        assert rsp["parameters"][0]["robot_description"] == (ROOT / "urdf" / "eyes.urdf").read_text()
+        assert rsp["remappings"] == [("joint_states", "eye_dynamics/joint_states")]
+    (gen,) = [n for n in nodes if n["executable"] == "saccade_generator"]
+    g = gen["parameters"][0]
+    assert gen["namespace"] == "" and g["eyes"] == ["left", "right"] and g["mode"] == "live" and g["search"] is True
+    assert (g["model"], g["parameter_set"], g["backend"], g["rom"]) == ("coarse", "calibrated", "fe", "")
+    for eye in ("left", "right"):  # the generator's topics are each node's, in its namespace
+        node = f"/{eye}_eye/eye_dynamics"
+        assert g["topic"].replace("{eye}", eye) == f"{node}/activations"
+        assert g["joint_states_topic"].replace("{eye}", eye) == f"{node}/joint_states"
+
+
+def test_demo_launch_file_includes_the_node_launch_file(ament):
+    from eye_orbit_ros.parameters import PARAMETERS
+    ament(False)
     nodes = {n["executable"]: n for n in run_launch_file("demo.launch.py", model="paper").nodes}
     assert set(nodes) == {"eye_dynamics", "saccade_generator"}
     got = nodes["eye_dynamics"]["parameters"][0]
@@ -796,7 +904,7 @@ def test_demo_launch_file_includes_the_node_launch_file():
                  "output_rate_hz": 1000.0})
     assert got == want
     assert nodes["saccade_generator"]["parameters"][0] == {"model": "paper", "parameter_set": "calibrated",
-                                                           "eye": "left"}
+                                                           "eye": "left", "backend": "rom", "rom": ""}
     entry_points = (ROOT / "setup.py").read_text()
     for exe in nodes:
         assert f"'{exe} = " in entry_points, exe

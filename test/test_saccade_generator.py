@@ -109,6 +109,85 @@ def test_pulse_step_is_the_planners_profile(ros):
     assert peak[1][1] > expected(1.0)["MR"]  # the pulse exceeds the step
 
 
+def test_live_target_through_the_process(ros):
+    """The installed generator in mode live on the FE model (search off, 2 deg): this test plays
+    the node's side (/clock and ~/joint_states at primary) and sends one gaze target; the
+    generator holds rest, then publishes the planner's pulse-step for 2 deg right from the first
+    tick after planning, and logs how long after the target its first activation went out."""
+    _require_exe()
+    rclpy, ctx, node = ros
+    from builtin_interfaces.msg import Time
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from geometry_msgs.msg import Vector3Stamped
+    from eye_orbit_core.saccade import BURST_GAIN, BURST_SCALE_DEG, main_sequence_duration
+    got, t = [], None
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    js_pub = node.create_publisher(JointState, "/gen_test/joint_states", reliable)
+    target_pub = node.create_publisher(Vector3Stamped, "/saccade_generator/gaze_target", reliable)
+    sub = node.create_subscription(Float64MultiArray, "/gen_test/activations", lambda m: got.append((t, list(m.data))),
+                                   reliable)
+    cmd = [str(EXE), "--ros-args", "-p", "topic:=/gen_test/activations", "-p", "joint_states_topic:=/gen_test/joint_states",
+           "-p", "mode:=live", "-p", "backend:=fe", "-p", "search:=false"]
+    proc = subprocess.Popen(cmd, env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN)), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    sent, onset, end = None, None, time.monotonic() + 900
+    try:
+        while proc.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.002)
+            if not (clock_pub.get_subscription_count() and js_pub.get_subscription_count()
+                    and target_pub.get_subscription_count() and node.count_publishers("/gen_test/activations")):
+                continue
+            t = 0.0 if t is None else round(t + DT, 6)
+            js = JointState(name=["left_eye_yaw", "left_eye_pitch", "left_eye_roll"], position=[0.0, 0.0, 0.0])
+            js_pub.publish(js)
+            n = len(got)
+            clock_pub.publish(Clock(clock=Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))))
+            wait = time.monotonic() + 0.5  # one tick at a time: wait for its answer
+            while len(got) == n and time.monotonic() < wait:
+                ex.spin_once(timeout_sec=0.002)
+            if sent is None and t >= 0.01:
+                v = Vector3Stamped()
+                v.vector.x, v.vector.y = np.cos(np.radians(-2.0)), np.sin(np.radians(-2.0))
+                target_pub.publish(v)
+                sent = t
+            if onset is None and got and got[-1][1] != got[0][1]:
+                onset = got[-1][0]
+            if sent is not None and onset is None:
+                time.sleep(0.01)  # while it plans: ticks now and then
+            if onset is not None and t > onset + 0.3:
+                break
+        proc.send_signal(signal.SIGINT)
+        text = proc.communicate(timeout=30)[0]
+    finally:
+        ex.remove_node(node)
+        for x in (sub,):
+            node.destroy_subscription(x)
+        for x in (clock_pub, js_pub, target_pub):
+            node.destroy_publisher(x)
+    assert onset is not None, text
+    assert proc.returncode == 0 and "Traceback" not in text, text
+    rest = got[0][1]
+    assert all(a == rest for tt, a in got if tt < onset - 1.5 * DT), text  # held rest until the saccade
+    after = [(tt, a) for tt, a in got if tt >= onset - DT]
+    lr, mr = np.array([a[0] for _, a in after]), np.array([a[1] for _, a in after])
+    pulse, step = mr.max(), mr[-1]
+    assert lr.min() == 0.0 and lr[-1] < rest[0] and step > rest[1]  # LR silenced, then lower; MR steps up
+    assert pulse - step == pytest.approx(BURST_GAIN * (1 - np.exp(-2.0 / BURST_SCALE_DEG)), abs=5e-4)
+    t_pulse_end = max(tt for tt, a in after if a[1] == pulse)
+    assert t_pulse_end - onset == pytest.approx(0.6 * main_sequence_duration(2.0), abs=2.5 * DT)
+    m = re.search(r"first activation published ([0-9.]+) s after the target arrived \(planning ([0-9.]+) s\)", text)
+    assert m, text
+    print(f"live target 2 deg, FE planner, search off: first activation {m.group(1)} s after the target "
+          f"(planning {m.group(2)} s)")
+
+
 # ------------------------------------------------------------------ live targets, in this process
 # The generator object on stand-ins for the Simulation and the planner (the ROS plumbing is under
 # test here, not the FE planner: that is test_saccade_planner.py and the process test above), its
