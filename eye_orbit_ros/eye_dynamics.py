@@ -279,7 +279,9 @@ class EyeDynamics(Node):
     def diagnostics(self):
         """The /diagnostics message of now, and its stamp (ns)."""
         st = self.runner.status()
-        arr = messages.diagnostics(st, f"{self.get_name()}: simulation", self.sim, self.description,
+        # named after the node in its namespace: two eyes' nodes share /diagnostics
+        arr = messages.diagnostics(st, f"{self.get_fully_qualified_name().lstrip('/')}: simulation", self.sim,
+                                   self.description,
                                    log_file=str(self.recorder.path) if self.recorder is not None else "")
         return arr, st.last_output_ns
 

@@ -29,7 +29,7 @@ def robot_state_publisher_installed():
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     try:
         get_package_share_directory("robot_state_publisher")
-    except PackageNotFoundError:
+    except (PackageNotFoundError, OSError):  # OSError: no ament prefix at all (AMENT_PREFIX_PATH unset)
         return False
     return True
 

@@ -282,10 +282,11 @@ def test_parameters(node, probe):
         assert r.reason, (name, value)
 
 
-def test_launch_files_name_real_parameters(node, probe):
+def test_launch_files_name_real_parameters(node, probe, ament):
     """The installed node has every parameter the launch files set, with the table's defaults."""
     from rcl_interfaces.srv import ListParameters
     from eye_orbit_ros.parameters import BY_NAME
+    ament(False)
     names = set(probe.call(ListParameters, f"{NS}/list_parameters", ListParameters.Request()).result.names)
     launched = run_launch_file("eye_dynamics.launch.py")
     (node_action,) = [n for n in launched.nodes if n["executable"] == "eye_dynamics"]
@@ -477,6 +478,7 @@ def test_sigint_leaves_complete_bag(node, probe, bag_dir):
         meta = bag.eye_orbit()
         assert meta["model"] == "coarse" and meta["parameter_set"] == "calibrated" and meta["dt"] == DT
         assert meta["eye"] == "left" and "rho_inf" in meta and len(meta["rest_activations"]) == 4
+        assert meta["backend"] == "fe" == meta["parameters"]["backend"] and meta["parameters"]["rom"] == ""
         assert meta["parameters"]["publish_markers"] is True and "real_time_factor" in meta["parameters"]
         counts = {t: len(bag.topics.get(t, [])) for t in OUTPUT_TOPICS}
         assert len(set(counts.values())) == 1 and counts["/clock"] > 0, counts
@@ -610,7 +612,7 @@ def test_node_declares_exactly_the_parameter_table(local_node):
             assert (r.from_value, r.to_value) == p.range, p.name
         value = node.get_parameter(p.name).value
         if p.default is not None:
-            assert value == p.default, p.name
+            assert value == ("fe" if p.name == "backend" else p.default), p.name  # local_node runs the FE
     assert node.get_parameter("frame_id").value == defaults_for_eye("left")["frame_id"]
     assert node.get_parameter("dt").value == node.sim.dt
     assert list(node.get_parameter("muscle_names").value) == node.sim.muscles
