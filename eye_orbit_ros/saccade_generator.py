@@ -236,7 +236,6 @@ class SaccadeGenerator(Node):
             planner = SaccadePlanner(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
                                      pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
             self.eyes.append(Eye(name, sim, planner))
-        self.muscles = self.eyes[0].muscles
         for eye in self.eyes:
             eye.sequence = self._plan(eye)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -256,7 +255,7 @@ class SaccadeGenerator(Node):
         # live planning: the executor thread queues targets (latest wins), the worker plans
         self._cond = threading.Condition()
         self._pending = None    # (yaw, pitch, arrival wall time)
-        self._ready = None      # ({eye name: profile}, target, arrival, planning s)
+        self._ready = None      # ({eye name: planned shift}, target, arrival, planning s)
         self._stop = False
         self._busy = False      # the worker is planning
         self._announce = None   # (target, arrival, planning s, t_start) until its first publication
