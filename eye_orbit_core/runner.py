@@ -339,7 +339,9 @@ class Runner:
             msg = f"{what} ({e}); paused at the last good state"
             return self._fail(msg, msg + "; call ~/reset to continue")
         body = sim.state.bodies[0]
-        if not (np.all(np.isfinite(sim.state.u)) and np.all(np.isfinite(body.R)) and np.all(np.isfinite(body.c))):
+        # the stepped coordinates: FE displacements, or the reduced model's q (backend rom)
+        coords = sim.state.q if getattr(sim, "backend", "fe") == "rom" else sim.state.u
+        if not (np.all(np.isfinite(coords)) and np.all(np.isfinite(body.R)) and np.all(np.isfinite(body.c))):
             msg = f"the step to t = {sim.t:.6f} s left a non-finite state; paused (call ~/reset)"
             return self._fail(msg, msg)
         self._step_index += 1

@@ -270,7 +270,7 @@ class EyeDynamics(Node):
             self._publish(self.pub_clock, "/clock", messages.clock(t_ns), t_ns)
         if self._markers_on:
             self._publish(self.pub_markers, self.pub_markers.topic_name,
-                          self._markers(o, self.runner.sim.state, t_ns), t_ns)
+                          self._markers(o, self.runner.sim.full_state(), t_ns), t_ns)  # lifted for rom
 
     def _record_command(self, muscle, value, t_ns):
         self._record(self.topic_all if muscle is None else self.topic_one[muscle], messages.command(value), t_ns)
