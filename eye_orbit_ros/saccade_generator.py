@@ -466,7 +466,7 @@ def main(argv=None):
         # SIGINT lands either as KeyboardInterrupt or, when rclpy's own handler shuts the
         # context down first, as ExternalShutdownException from spin_once: both are a stop
         pass
-    except ValueError as e:
+    except (ValueError, OSError) as e:  # bad parameters; no reduced model file (names the command that trains one)
         print(f"saccade_generator: {e}", file=sys.stderr)
         return 2
     finally:

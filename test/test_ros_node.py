@@ -674,6 +674,36 @@ def test_diagnostics_name_the_backend_and_warn_outside_the_envelope(local_node):
     assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
 
 
+def test_rom_backend_in_diagnostics_bag_and_envelope(local_node, small_rom, tmp_path):
+    """The node on a reduced model (a small one trained from 8 FE steps with MR 0.35, LR 0.05):
+    diagnostics and the bag say which model file runs; commanding the SR far outside what the
+    model was trained on makes the simulation's envelope check, and so the diagnostics, WARN."""
+    rom = str(small_rom["path"])
+    node = local_node(backend="rom", rom=rom, publish_markers=True, log__enabled=True,
+                      log__path=str(tmp_path / "rom.mcap"))
+    sim = node.sim
+    assert sim.backend == "rom"
+    node.runner.publish_current()  # markers from the lifted state
+    trained = dict(sim.rest_activations, MR=0.35, LR=0.05)
+    node._on_activations(Float64MultiArray(data=[trained[m] for m in sim.muscles]))
+    for _ in range(3):
+        assert node.runner.step()[0]
+    st = node.diagnostics()[0].status[0]
+    kv = {k.key: k.value for k in st.values}
+    assert (kv["backend"], kv["rom_file"]) == ("rom", rom) and len(kv["rom_sha256"]) == 64
+    assert st.level == DiagnosticStatus.OK and kv["envelope_warnings"] == "", st.message
+    node._on_activation("SR", Float64(data=0.9))
+    assert node.runner.step()[0]
+    st = node.diagnostics()[0].status[0]
+    kv = {k.key: k.value for k in st.values}
+    assert st.level == DiagnosticStatus.WARN and "activation of SR 0.900 outside the trained" in st.message
+    assert "activation of SR 0.900" in kv["envelope_warnings"]
+    node.shutdown()
+    meta = read_bag(tmp_path / "rom.mcap").eye_orbit()
+    assert meta["backend"] == "rom" and meta["rom_file"] == rom and meta["rom_sha256"] == kv["rom_sha256"]
+    assert meta["parameters"]["backend"] == "rom" and meta["parameters"]["rom"] == rom
+
+
 def test_command_timeout_rest_is_applied_and_recorded(local_node, tmp_path):
     node = local_node(command_timeout=0.002, timeout_behavior="rest",
                       log__enabled=True, log__path=str(tmp_path / "timeout.mcap"))
