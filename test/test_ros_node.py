@@ -675,18 +675,17 @@ def test_diagnostics_name_the_backend_and_warn_outside_the_envelope(local_node):
 
 
 def test_rom_backend_in_diagnostics_bag_and_envelope(local_node, small_rom, tmp_path):
-    """The node on a reduced model (a small one trained from 8 FE steps with MR 0.35, LR 0.05):
-    diagnostics and the bag say which model file runs; commanding the SR far outside what the
-    model was trained on makes the simulation's envelope check, and so the diagnostics, WARN."""
+    """The node on a reduced model (a small one trained from rest and 8 FE steps with MR 0.35,
+    LR 0.05): diagnostics and the bag say which model file runs; at rest it is inside what it was
+    trained on, and commanding the SR far outside that makes the simulation's envelope check, and
+    so the diagnostics, WARN."""
     rom = str(small_rom["path"])
     node = local_node(backend="rom", rom=rom, publish_markers=True, log__enabled=True,
                       log__path=str(tmp_path / "rom.mcap"))
     sim = node.sim
     assert sim.backend == "rom"
     node.runner.publish_current()  # markers from the lifted state
-    trained = dict(sim.rest_activations, MR=0.35, LR=0.05)
-    node._on_activations(Float64MultiArray(data=[trained[m] for m in sim.muscles]))
-    for _ in range(3):
+    for _ in range(2):  # holding the resting activations
         assert node.runner.step()[0]
     st = node.diagnostics()[0].status[0]
     kv = {k.key: k.value for k in st.values}
