@@ -112,7 +112,7 @@ class EyeDynamics(Node):
                              rom=rom or None, progress=log_reporter(
                                  log.info, f"resting equilibrium, static solves (at most {REST_SOLVES_MAX})",
                                  REST_SOLVES_MAX))
-        except (ValueError, KeyError, OSError) as e:  # a bad or mismatched ROM file is a ValueError
+        except (ValueError, KeyError, OSError) as e:  # bad or mismatched ROM file: ValueError; none shipped: OSError
             raise StartupError(f"cannot build the simulation ({backend} backend): {e}") from None
         self.sim = sim
         self.description = sim.describe()  # fixed for the node's life: diagnostics and bags report it
