@@ -164,7 +164,13 @@ STOP_FRACTION = THRESHOLD  # the eye has stopped below this fraction of its peak
 
 
 class OutOfRange(ValueError):
-    """The requested gaze cannot be held by the model's recti (activations would leave [0, 1])."""
+    """The requested gaze cannot be held by the model's recti (activations would leave [0, 1]).
+    reach_deg: the furthest static gaze the search found along the axis (signed, deg; None when
+    unknown), horizontal: which axis, so that a caller can clip a target to the reach."""
+
+    def __init__(self, message, reach_deg=None, horizontal=None):
+        super().__init__(message)
+        self.reach_deg, self.horizontal = reach_deg, horizontal
 
 
 class SaccadePlanner:
@@ -271,12 +277,13 @@ class SaccadePlanner:
             slope = (gs[-1] - gs[-2]) / (ks[-1] - ks[-2])
             if slope * sign <= 0:
                 raise OutOfRange(f"the recti cannot turn the eye further {d}: at k={k:.3f} the gaze "
-                                 f"is {np.degrees(g):.2f} deg and no longer grows")
+                                 f"is {np.degrees(g):.2f} deg and no longer grows",
+                                 float(np.degrees(max(gs, key=lambda x: sign * x))), horizontal)
             k_new = k + (target - g) / slope
             if k_new > kmax:
                 if k >= kmax - 1e-9:
                     raise OutOfRange(f"gaze {target_deg:.1f} deg ({d}) needs the {ag} beyond activation 1; "
-                                     f"the recti reach {np.degrees(g):.2f} deg")
+                                     f"the recti reach {np.degrees(g):.2f} deg", float(np.degrees(g)), horizontal)
                 k_new = kmax
             k = max(k_new, 1e-4)
         else:

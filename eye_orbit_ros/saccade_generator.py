@@ -11,7 +11,8 @@ each live target is planned, in a worker thread while the ticks go on, from the 
 position (its ~/joint_states) and starts at the first tick after its plan is ready. A shift with
 both a horizontal and a vertical part is the superposition of the two one-axis plans (the
 horizontal recti from one, the vertical from the other). A bad target (zero, not finite, behind
-the eye, in another frame, or out of the recti's reach) is logged as an error and dropped.
+the eye, or in another frame) is logged as an error and dropped; one out of the recti's reach is
+clipped to the reach the planner found (per axis, with a warning) and planned again.
 
 Parameters: model, parameter_set, backend, rom, eye (the node's; the planner steps the same
 model), eyes (several eyes driven with conjugate targets, one model and planner each; default
@@ -56,6 +57,7 @@ from eye_orbit_ros.parameters import BY_NAME, defaults_for_eye
 
 PROGRESS_EVERY_S = 3.0  # wall s between progress lines
 MIN_SHIFT_DEG = 0.1     # a live target's component smaller than this is no shift on that axis
+CLIP_INSIDE = 0.98      # a target out of reach is clipped to this fraction of the reach the planner found
 
 
 def _range(lo, hi, text):
@@ -366,14 +368,28 @@ class SaccadeGenerator(Node):
         log = self.get_logger()
         began = time.monotonic()
         shifts = {}
+        asked = (yaw, pitch)
         try:
-            for eye in self.eyes:
-                start = (self._start_of(eye, 0), self._start_of(eye, 1))
-                what = f"planning gaze ({yaw:+.2f}, {pitch:+.2f}) deg from ({start[0]:+.2f}, {start[1]:+.2f})" + (
-                    f" ({eye.name} eye)" if len(self.eyes) > 1 else "")
-                log.info(what)
-                eye.planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)
-                shifts[eye.name] = plan_gaze_shift(eye.planner, start, (yaw, pitch))
+            for _ in range(3):  # a target out of reach is clipped to the reach (per axis) and planned again
+                try:
+                    for eye in self.eyes:
+                        start = (self._start_of(eye, 0), self._start_of(eye, 1))
+                        what = (f"planning gaze ({yaw:+.2f}, {pitch:+.2f}) deg from ({start[0]:+.2f}, "
+                                f"{start[1]:+.2f})" + (f" ({eye.name} eye)" if len(self.eyes) > 1 else ""))
+                        log.info(what)
+                        eye.planner.progress = log_reporter(log.info, f"{what}: FE solves", None,
+                                                            every_s=PROGRESS_EVERY_S)
+                        shifts[eye.name] = plan_gaze_shift(eye.planner, start, (yaw, pitch))
+                    break
+                except OutOfRange as e:
+                    if e.reach_deg is None:
+                        raise
+                    reach = round(CLIP_INSIDE * e.reach_deg, 4)
+                    yaw, pitch = (reach, pitch) if e.horizontal else (yaw, reach)
+                    log.warning(f"gaze target ({asked[0]:+.2f}, {asked[1]:+.2f}) deg is out of reach ({e}); "
+                                f"clipped to ({yaw:+.2f}, {pitch:+.2f}) deg")
+            else:
+                raise OutOfRange("still out of reach after clipping both axes")
         except OutOfRange as e:
             log.error(f"gaze target ({yaw:+.2f}, {pitch:+.2f}) deg is out of reach: {e}; target dropped")
             return

@@ -220,7 +220,7 @@ class FakePlanner:
         self.calls.append((round(amplitude_deg, 6), direction, start_deg))
         sign = 1.0 if direction in ("left", "down") else -1.0
         if abs(start_deg + sign * amplitude_deg) > REACH_DEG:
-            raise OutOfRange(f"the recti reach {REACH_DEG} deg")
+            raise OutOfRange(f"the recti reach {REACH_DEG} deg", sign * REACH_DEG, direction in ("left", "right"))
         ag, ant = agonist_antagonist(direction, self.sim.eye)
         segs = {m: PulseStep(REST[m]) for m in MUSCLES}
         segs[ag] = PulseStep(REST[ag], t0, 0.9, t0 + 0.02, REST[ag] + 0.01 * amplitude_deg, 0.04)
@@ -403,9 +403,8 @@ def test_bad_live_targets_are_errors_and_the_generator_keeps_going(generator, ca
     for bad in (vector(0.0, 0.0, 0.0), vector(np.nan, 0.0, 0.0), vector(-1.0, 0.0, 0.0),
                 vector(1.0, 0.0, 0.0, frame="camera")):
         g._on_target(bad)
-    g._on_target(target(-40.0, 0.0))  # beyond the recti's reach: the planner says OutOfRange
     wait_idle(g)
-    assert eye.planner.calls == [(40.0, "right", 0.0)]
+    assert eye.planner.calls == []
     for k in range(1, 5):
         tick(g, 0.001 * k)
     assert eye.pub.data == [[REST[m] for m in MUSCLES]] * 5 and eye.live == []  # held, nothing started
@@ -416,10 +415,28 @@ def test_bad_live_targets_are_errors_and_the_generator_keeps_going(generator, ca
     assert eye.pub.data[-1][1] > REST["MR"] and eye.pub.data[-1][0] == 0.0  # a saccade right started
     err = capfd.readouterr().err
     for text in ["no joint_states from the left eye yet", "is the zero vector", "is not finite",
-                 "is not in front of the eye", "in frame 'camera'", "(-40.00, +0.00) deg is out of reach: the recti "
-                 "reach 30.0 deg; target dropped", "first activation published"]:
+                 "is not in front of the eye", "in frame 'camera'", "first activation published"]:
         assert text in err, (text, err)
-    assert err.count("[ERROR]") == 6, err
+    assert err.count("[ERROR]") == 5, err
+
+
+def test_a_target_out_of_reach_is_clipped_to_the_reach(generator, capfd):
+    """ros_interface.md: targets outside the model's reach are clipped to it with a warning."""
+    g = generator(mode="live", backend="fe")
+    (eye,) = g.eyes
+    g._on_joint_states(eye, joint_state(0.0, 0.0, 0.0))
+    tick(g, 0.0)
+    g._on_target(target(-40.0, 0.0))  # beyond the recti's reach (30 deg): the planner says OutOfRange
+    wait_planned(g)
+    from eye_orbit_ros.saccade_generator import CLIP_INSIDE
+    reach = round(CLIP_INSIDE * REACH_DEG, 4)
+    assert eye.planner.calls == [(40.0, "right", 0.0), (reach, "right", 0.0)]
+    tick(g, 0.001)
+    tick(g, 0.010)
+    assert eye.pub.data[-1][1] > REST["MR"]  # the clipped saccade right started
+    err = capfd.readouterr().err
+    assert f"clipped to (-{reach:.2f}, +0.00) deg" in err and "[WARN]" in err, err
+    assert "[ERROR]" not in err, err
 
 
 def test_two_eyes_conjugate_targets_start_together_on_each_eyes_time(generator):
