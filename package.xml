@@ -15,6 +15,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- optional at run time: the launch files start it when it is installed (the robot description in urdf/) -->
+  <exec_depend>robot_state_publisher</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
