@@ -203,6 +203,41 @@ def _identify_pretension(args):
     return 0 if res.converged else 1
 
 
+def _rom(args):
+    """`rom train` / `rom check` (experiments/rom.py)."""
+    from .config import ConfigError
+    from .experiments import rom
+    name = f"eye-orbit rom {args.rom_command}"
+    if args.workers is not None and args.workers < 1:
+        raise SystemExit(f"{name}: --workers must be at least 1, got {args.workers}")
+    if args.store and os.path.exists(args.store) and not os.path.isdir(args.store):
+        raise SystemExit(f"{name}: --store {args.store!r} is a file, not a directory")
+    try:
+        if args.rom_command == "train":
+            outdir = os.path.dirname(os.path.abspath(args.out))
+            if not os.path.isdir(outdir):
+                raise SystemExit(f"{name}: --out: directory {outdir!r} does not exist")
+            if not args.out.endswith(".npz"):
+                raise SystemExit(f"{name}: --out must end in .npz, got {args.out!r}")
+            for opt in ("energy_tol", "ecsw_tol"):
+                if not 0 < getattr(args, opt) < 1:
+                    raise SystemExit(f"{name}: --{opt.replace('_', '-')} must be in (0, 1), got {getattr(args, opt)}")
+            if args.ecsw_every < 1 or args.max_modes < 1:
+                raise SystemExit(f"{name}: --ecsw-every and --max-modes must be at least 1")
+            from .reduced.training_set import Design
+            design = Design(saccade_s=args.saccade_ms * 1e-3, random_sequences=args.random_sequences,
+                            random_s=args.random_ms * 1e-3)
+            rom.train(args.model, args.parameter_set, args.out, store=args.store, design=design,
+                      scheduler=args.scheduler, workers=args.workers, energy_tol=args.energy_tol,
+                      max_modes=args.max_modes, ecsw_tol=args.ecsw_tol, ecsw_every=args.ecsw_every,
+                      command=" ".join(["eye-orbit"] + sys.argv[1:]), stored_only=args.stored_only)
+            return 0
+        summary = rom.check(args.file, args.out, store=args.store, scheduler=args.scheduler, workers=args.workers)
+        return 0 if all(v for v in summary["pass"].values()) else 1
+    except (rom.RomError, ConfigError, ValueError, ConnectionError) as e:
+        raise SystemExit(f"{name}: {e}")
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="eye-orbit", description="Finite-element eye orbit: offline tools.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -271,6 +306,33 @@ def build_parser():
                     help="fit the angles relative to their first sample (the movement only, not the resting gaze)")
     ip.add_argument("--json", help="write the estimates and statistics to this JSON file")
     ip.set_defaults(func=_identify_pretension)
+    ro = sub.add_parser("rom", help="train a reduced model from FE runs, or check one against held-out FE runs")
+    rsub = ro.add_subparsers(dest="rom_command", required=True)
+    rt = rsub.add_parser("train", help="run the designed FE training set (Dask tasks) and fit a reduced model")
+    rc = rsub.add_parser("check", help="held-out FE runs and the same with the ROM: errors, plots, pass/fail")
+    rc.add_argument("file", help="a reduced model (.npz) that `eye-orbit rom train` wrote")
+    rt.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
+    rt.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
+    rt.add_argument("--out", required=True, help="the reduced model file to write (.npz)")
+    rt.add_argument("--saccade-ms", type=float, default=120.0, help="time from one saccade to the next (default 120)")
+    rt.add_argument("--random-sequences", type=int, default=2, help="band-limited random sequences (default 2)")
+    rt.add_argument("--random-ms", type=float, default=200.0, help="length of each random sequence (default 200)")
+    rt.add_argument("--energy-tol", type=float, default=1e-9, help="POD: discarded energy fraction (default 1e-9)")
+    rt.add_argument("--max-modes", type=int, default=120, help="POD: at most this many modes (default 120)")
+    rt.add_argument("--ecsw-tol", type=float, default=1e-4, help="ECSW: relative fit tolerance (default 1e-4)")
+    rt.add_argument("--ecsw-every", type=int, default=20,
+                    help="ECSW on the static holds and every Nth trajectory state (memory: one row block per "
+                         "snapshot; default 20)")
+    rt.add_argument("--stored-only", action="store_true",
+                    help="fit on the cases already in the store, run no FE (the metadata lists the cases used)")
+    rc.add_argument("--out", required=True, help="output directory (created): check.json and plots")
+    for q in (rt, rc):
+        q.add_argument("--store", default=None, help="one file per finished FE case (default: next to --out: "
+                                                     "FILE.trajectories/ for train, OUT/trajectories/ for check)")
+        q.add_argument("--scheduler", default=None, help="address of a Dask scheduler (default: "
+                                                         "$DASK_SCHEDULER_ADDRESS, else a local cluster)")
+        q.add_argument("--workers", type=int, default=None, help="local cluster: worker processes (default: cores)")
+        q.set_defaults(func=_rom)
     return p
 
 

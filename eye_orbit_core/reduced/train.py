@@ -12,12 +12,15 @@ from .reduced_problem import ReducedProblem
 
 
 def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3, ecsw_every=1, metadata=None,
-          stretch_regions=(), stretch_tol=1e-4, progress=None):
+          stretch_regions=(), stretch_tol=1e-4, progress=None, ecsw_states=None, activations=None):
     """A ReducedModel from FE states (e.g. every step of a few trajectories).
 
     rest: the FE State the tissue is expanded about (it must meet the prescribed values);
-    ecsw_every: use every k-th state for the weights (the basis uses all);
-    stretch_regions: regions (muscles) whose fibre-stretch mean gets ECSW weights too.
+    ecsw_every: use every k-th state for the weights (the basis uses all); or ecsw_states: the
+    indices of the states to use (ECSW holds one row block per snapshot: memory bounds it);
+    stretch_regions: regions (muscles) whose fibre-stretch mean gets ECSW weights too;
+    activations: the {muscle: a} of each state, for the envelope (metadata "envelope": the range
+    of q = V^T (d - u_rest) and of each activation over the training states).
     """
     problem.finalize()
     states = list(states)
@@ -27,13 +30,14 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     S = np.stack([s.u[free] - rest.u[free] for s in states], axis=1)
     V, sigma = pod(S, energy_tol, max_modes)
     full = ReducedProblem(problem, V, rest.u)
-    snaps = [full.reduce(s) for s in states[::ecsw_every]]
+    picked = states[::ecsw_every] if ecsw_states is None else [states[i] for i in ecsw_states]
+    snaps = [full.reduce(s) for s in picked]
     sampling, report = ecsw.train(full, snaps, ecsw_tol, progress)
     energy_left = float(1.0 - np.sum(sigma[:V.shape[1]] ** 2) / np.sum(sigma ** 2))
     meta = dict(metadata or {})
     meta.update({"n_states": len(states), "energy_tol": energy_tol, "modes": V.shape[1],
                  "energy_discarded": energy_left, "ecsw_tol": ecsw_tol, "ecsw_states": len(snaps),
-                 "ecsw": asdict(report)})
+                 "ecsw": asdict(report), "envelope": envelope(V, S, activations)})
     stretch = {}
     for region in stretch_regions:
         sw = StretchWeights.train(full, region_elements(problem, region), snaps, stretch_tol)
@@ -42,3 +46,15 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     model = ReducedModel(V, rest.u.copy(), [b.copy() for b in rest.bodies], sampling, full.inertia.arrays(), meta,
                          stretch)
     return model
+
+
+def envelope(V, S, activations=None):
+    """Range of the reduced coordinates q = V^T (d - u_rest) of the snapshots S (columns), and of
+    each muscle's activation: what the model was trained on (outside it, it extrapolates)."""
+    q = V.T @ S
+    env = {"q_min": q.min(axis=1).tolist(), "q_max": q.max(axis=1).tolist()}
+    if activations:
+        muscles = sorted({m for a in activations for m in a})
+        env["activation_min"] = {m: float(min(a[m] for a in activations if m in a)) for m in muscles}
+        env["activation_max"] = {m: float(max(a[m] for a in activations if m in a)) for m in muscles}
+    return env
