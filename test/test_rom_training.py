@@ -148,3 +148,36 @@ def test_tiny_training_one_worker_equals_two_and_a_stopped_one_resumes(tmp_path)
     again = rom.train("coarse", "calibrated", tmp_path / "two.npz", workers=1, **kw)
     assert np.array_equal(again.V, two.V)
     assert all(p.stat().st_mtime_ns == t for p, t in before.items() if p != stored[0])
+
+
+def test_check_figures_are_the_errors_of_the_rom_runs_against_the_fe_runs(tmp_path):
+    """compare() on made-up runs with known errors: a 0.05 deg yaw offset, one muscle's tension 2 %
+    of its peak off, a rest tension 0.5 % off, a static position 0.3 deg off (a FAIL)."""
+    t = np.arange(0.0, 0.0505, 1e-3)
+    fick = np.zeros((len(t), 3))
+    fick[:, 0] = np.radians(10.0) * np.minimum(t / 0.02, 1.0)
+    tension = np.tile([0.08, 0.10, 0.09, 0.08], (len(t), 1))
+    tension[:, 1] += 0.1 * np.minimum(t / 0.02, 1.0)  # MR peaks at 0.2 N
+    fe_run = {"t": t, "fick": fick, "tension": tension, "stopped": None, "wall_time_s": 1.0}
+    rom_run = dict(fe_run, fick=fick + [np.radians(0.05), 0.0, 0.0], tension=tension + [0.0, 0.004, 0.0, 0.0])
+    case = {"kind": "saccades", "label": "left 10", "start_deg": [0.0, 0.0], "duration_s": 0.05,
+            "saccades": [{"target_deg": [10.0, 0.0], "t0_s": 0.0}]}
+    rest = {"kind": "hold", "label": "rest", "gaze_deg": [0.0, 0.0], "activations": dict(REST)}
+    static = {"kind": "hold", "label": "static left", "gaze_deg": [25.0, 0.0], "activations": dict(REST)}
+    fe_rest = {"fick": np.zeros(3), "tension": np.array([0.08, 0.08, 0.08, 0.08]), "stopped": None}
+    rom_rest = dict(fe_rest, tension=fe_rest["tension"] * [1.005, 1.0, 1.0, 1.0])
+    fe_static = {"fick": np.radians([25.0, 0.0, 0.0]), "tension": np.ones(4), "stopped": None}
+    rom_static = dict(fe_static, fick=np.radians([25.3, 0.0, 0.0]))
+    s = rom.compare([(case, fe_run), (rest, fe_rest), (static, fe_static)],
+                    [(case, rom_run), (rest, rom_rest), (static, rom_static)], MUSCLES, tmp_path)
+    assert s["gaze_rms_deg"] == pytest.approx(0.05) and s["gaze_max_deg"] == pytest.approx(0.05)
+    assert s["final_position_error_deg"] == pytest.approx([0.05])
+    assert s["tension_max_pct"] == pytest.approx(2.0)
+    assert s["tension_rms_pct"] == pytest.approx(np.sqrt(4.0 / 4))  # one muscle of four at 2 %
+    assert s["rest_tension"]["LR"]["error_pct"] == pytest.approx(0.5)
+    assert s["static_positions"]["static left"]["error_deg"] == pytest.approx(0.3)
+    assert s["pass"] == {"gaze_rms": True, "gaze_max": True, "final_position": True, "tension_rms": True,
+                         "tension_max": True, "rest_tensions": True, "static_positions": False,
+                         "all_runs_complete": True}
+    assert (tmp_path / "left_10.png").stat().st_size > 10_000
+    assert any("FAIL" in line and "static" in line for line in rom.verdict_lines(s))

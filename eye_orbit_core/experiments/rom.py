@@ -304,13 +304,12 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
             acts.extend(dict(zip(r["muscles"], a)) for a in r["activation"])
             ecsw_pick.extend(range(first, len(states), ecsw_every))
         used.append(_case_record(c, r))
-    log(f"eye-orbit rom train: {len(states)} FE states ({len(ecsw_pick)} of them for ECSW: the static holds and "
-        f"every {ecsw_every}th trajectory state); fitting")
+    selection = f"the static holds and every {ecsw_every}-th state of each trajectory"
+    log(f"eye-orbit rom train: {len(states)} FE states, {len(ecsw_pick)} of them for ECSW ({selection}); fitting")
     meta = {"model_hash": hashes, "trained_eye": "left", "parameter_set": parameter_set, "model": model,
             "rest_activations": dict(sim.rest_activations),
             "training": used, "design": asdict(design), "step_ladder": _ladder_meta(ladder),
-            "command": command or "", "machine": machine(), "ecsw_selection": f"static holds + every {ecsw_every}th "
-            "trajectory state"}
+            "command": command or "", "machine": machine(), "ecsw_selection": selection}
     bar = progress_mod.bar("ECSW: snapshot contributions", len(ecsw_pick))
     t_fit = time.perf_counter()
     try:

@@ -67,8 +67,7 @@ class Design:
         if not self.ladder_deg or any(not 0 < a <= 45 for a in self.ladder_deg):
             raise ValueError(f"ladder targets must be in (0, 45] deg, got {self.ladder_deg}")
         for d, a in self.out_and_back:
-            if d not in DIRECTIONS:
-                raise ValueError(f"unknown direction {d!r}; directions are {', '.join(DIRECTIONS)}")
+            unit(d)  # a known direction
             if not 0 < a <= 45:
                 raise ValueError(f"saccade amplitude must be in (0, 45] deg, got {a}")
         if not self.saccade_s > 0.02 or not self.random_s >= 0 or self.random_sequences < 0:
@@ -85,8 +84,7 @@ def training_design():
 def check_design():
     """Held out from training: other amplitudes, directions (not the 8) and random seeds; about
     800 FE steps."""
-    return Design(out_and_back=(("left", 12.0), ("right", 22.0))
-                  + tuple((_direction_at(ang), a) for ang, a in ((60.0, 17.0), (-150.0, 8.0))),
+    return Design(out_and_back=tuple((_direction_at(ang), a) for ang, a in ((60.0, 17.0), (-160.0, 22.0))),
                   eccentric=(((12.0, 6.0), (-14.0, 6.0)),), diagonal_holds_deg=0.0, random_sequences=1, seed=101)
 
 
