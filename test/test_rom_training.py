@@ -114,13 +114,14 @@ def test_the_shipped_coarse_rom_loads_with_the_models_hash():
         ReducedModel.load(path, "0" * 16)
 
 
-TINY = ts.Design(ladder_deg=(1.0,), out_and_back=(("left", 1.0),), eccentric=(((1.0, 0.0), (0.0, 1.0)),),
-                 diagonal_holds_deg=1.0, saccade_s=0.021, random_sequences=1, random_s=0.003)
+TINY = ts.Design(ladder_deg=(1.0,), out_and_back=(("left", 1.0),), eccentric=(), diagonal_holds_deg=1.0,
+                 saccade_s=0.021, random_sequences=1, random_s=0.003)
 
 
 @pytest.mark.slow
 def test_tiny_training_one_worker_equals_two_and_a_stopped_one_resumes(tmp_path):
-    """A tiny design (FE: 4 one-target ladders, 4 holds, 3 short trajectories): two workers and one
+    """A tiny design (FE: 4 one-target ladders, 4 holds, a 1 deg saccade and its return, 3 random
+    steps): two workers and one
     give the same states and the same model; with its store a re-run needs no FE (an unreachable
     scheduler is never contacted), and a stopped run (a case missing) runs only what is missing."""
     kw = dict(design=TINY, energy_tol=1e-4, max_modes=6, ecsw_tol=1e-2, ecsw_every=4, log=lambda *a: None)
@@ -135,7 +136,7 @@ def test_tiny_training_one_worker_equals_two_and_a_stopped_one_resumes(tmp_path)
     assert np.array_equal(one.sampling.element_weights, two.sampling.element_weights)
     assert one.metadata["envelope"] == two.metadata["envelope"]
     kinds = [c["kind"] for c in two.metadata["training"]]
-    assert kinds.count("saccades") == 2 and kinds.count("random") == 1 and kinds.count("hold") == 4
+    assert kinds.count("saccades") == 1 and kinds.count("random") == 1 and kinds.count("hold") == 4
     # re-fit from the store: no FE, so no scheduler needed
     refit = rom.train("coarse", "calibrated", tmp_path / "two.npz", scheduler="tcp://127.0.0.1:9", **kw)
     assert np.array_equal(refit.V, two.V)

@@ -26,7 +26,7 @@ or "knots"), so the stored case says exactly what ran. Angles: +yaw = left, +pit
 """
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
@@ -272,7 +272,3 @@ class Schedule:
             if t >= t0:
                 current = prof
         return current(t)
-
-
-def design_dict(design):
-    return asdict(design)
