@@ -232,7 +232,14 @@ def _rom(args):
                       max_modes=args.max_modes, ecsw_tol=args.ecsw_tol, ecsw_every=args.ecsw_every,
                       command=" ".join(["eye-orbit"] + sys.argv[1:]), stored_only=args.stored_only)
             return 0
-        summary = rom.check(args.file, args.out, store=args.store, scheduler=args.scheduler, workers=args.workers)
+        from .reduced.training_set import check_design
+        axes = tuple(a for a in args.static_axes.split(",") if a)
+        if not set(axes) <= {"yaw", "pitch"}:
+            raise SystemExit(f"{name}: --static-axes takes yaw, pitch or yaw,pitch, got {args.static_axes!r}")
+        design = check_design(args.saccades, args.eccentric, args.random_sequences, args.saccade_ms * 1e-3,
+                              args.random_ms * 1e-3)
+        summary = rom.check(args.file, args.out, store=args.store, design=design, scheduler=args.scheduler,
+                            workers=args.workers, static_axes=axes)
         return 0 if all(v for v in summary["pass"].values()) else 1
     except (rom.RomError, ConfigError, ValueError, ConnectionError) as e:
         raise SystemExit(f"{name}: {e}")
@@ -326,6 +333,14 @@ def build_parser():
     rt.add_argument("--stored-only", action="store_true",
                     help="fit on the cases already in the store, run no FE (the metadata lists the cases used)")
     rc.add_argument("--out", required=True, help="output directory (created): check.json and plots")
+    rc.add_argument("--saccades", type=int, default=2, help="held-out out-and-back saccades, 0-2 (default 2)")
+    rc.add_argument("--eccentric", type=int, default=1, help="held-out saccades between eccentric positions, 0-1 "
+                                                            "(default 1)")
+    rc.add_argument("--random-sequences", type=int, default=1, help="held-out random sequences (default 1)")
+    rc.add_argument("--saccade-ms", type=float, default=120.0, help="time from one saccade to the next (default 120)")
+    rc.add_argument("--random-ms", type=float, default=200.0, help="length of the random sequence (default 200)")
+    rc.add_argument("--static-axes", default="yaw,pitch", help="static positions at +-25 deg on these axes "
+                                                               "(default yaw,pitch)")
     for q in (rt, rc):
         q.add_argument("--store", default=None, help="one file per finished FE case (default: next to --out: "
                                                      "FILE.trajectories/ for train, OUT/trajectories/ for check)")

@@ -81,11 +81,20 @@ def training_design():
     return Design()
 
 
-def check_design():
+CHECK_OUT_AND_BACK = (("angle:60", 17.0), ("angle:-160", 22.0))  # not one of the 8 directions
+CHECK_ECCENTRIC = (((12.0, 6.0), (-14.0, 6.0)),)
+
+
+def check_design(saccades=2, eccentric=1, random_sequences=1, saccade_s=0.120, random_s=0.200):
     """Held out from training: other amplitudes, directions (not the 8) and random seeds; about
-    800 FE steps."""
-    return Design(out_and_back=tuple((_direction_at(ang), a) for ang, a in ((60.0, 17.0), (-160.0, 22.0))),
-                  eccentric=(((12.0, 6.0), (-14.0, 6.0)),), diagonal_holds_deg=0.0, random_sequences=1, seed=101)
+    800 FE steps by default (the first `saccades` out-and-back cases, `eccentric` saccades
+    between eccentric positions)."""
+    if not 0 <= saccades <= len(CHECK_OUT_AND_BACK) or not 0 <= eccentric <= len(CHECK_ECCENTRIC):
+        raise ValueError(f"the check has {len(CHECK_OUT_AND_BACK)} out-and-back and {len(CHECK_ECCENTRIC)} "
+                         f"eccentric cases, asked for {saccades} and {eccentric}")
+    return Design(out_and_back=CHECK_OUT_AND_BACK[:saccades], eccentric=CHECK_ECCENTRIC[:eccentric],
+                  diagonal_holds_deg=0.0, random_sequences=random_sequences, saccade_s=saccade_s, random_s=random_s,
+                  seed=101)
 
 
 def _direction_at(angle_deg):
