@@ -137,7 +137,7 @@ def _trajectory(sim, case, keep_states):
     rec["activation"].append([sim.activations[m] for m in sim.muscles])
     states = [first.copy()] if keep_states else None
     n = int(round(sched.duration / sim.dt))
-    stopped = None
+    stopped, outside = None, []
     for _ in range(n):
         sim.set_activations(sched(sim.t))
         try:
@@ -153,9 +153,13 @@ def _trajectory(sim, case, keep_states):
         rec["iterations"].append(r.iterations)
         if keep_states:
             states.append(sim.state.copy())
+        warnings = _envelope_warnings(sim)
+        if warnings:
+            outside.append((float(sim.t), warnings))
     out = {k: np.array(v) for k, v in rec.items()}
     out.update(states=states, stopped=stopped, wall_time_s=time.perf_counter() - t0,
-               envelope_warnings=_envelope_warnings(sim))
+               envelope_warnings=[f"{len(outside)} of {n} steps outside the trained envelope; first at "
+                                  f"{outside[0][0] * 1e3:.0f} ms: {'; '.join(outside[0][1])}"] if outside else [])
     return out
 
 
@@ -204,9 +208,12 @@ def _run(cluster, cases, store, what, model, parameter_set, backend="fe", rom=No
     kwargs = {k: {"model": model, "parameter_set": parameter_set, "case": c, "backend": backend, "rom": rom,
                   "keep_states": keep_states} for k, c in keyed.items()}
     missing = [k for k in keyed if not tasks._path(store, k).is_file()]
-    bar = progress_mod.bar(f"{what}: Dask tasks done", len(kwargs))
+    stored = len(kwargs) - len(missing)
+    # the ETA is of the cases to run: those read from the store take no time
+    bar = progress_mod.bar(f"{what} ({stored} of {len(kwargs)} in the store): Dask tasks done", len(missing))
     try:
-        res = tasks.run_cases(run_case, kwargs, store, client=cluster.client() if missing else None, progress=bar)
+        res = tasks.run_cases(run_case, kwargs, store, client=cluster.client() if missing else None,
+                              progress=lambda done, total: bar(done - stored, total - stored))
     finally:
         bar.close()
     return [(keyed[k], res[k]) for k in keyed]
