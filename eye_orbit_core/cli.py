@@ -233,13 +233,13 @@ def _rom(args):
                       command=" ".join(["eye-orbit"] + sys.argv[1:]), stored_only=args.stored_only)
             return 0
         from .reduced.training_set import check_design
-        axes = tuple(a for a in args.static_axes.split(",") if a)
-        if not set(axes) <= {"yaw", "pitch"}:
-            raise SystemExit(f"{name}: --static-axes takes yaw, pitch or yaw,pitch, got {args.static_axes!r}")
+        statics = tuple(d for d in args.statics.split(",") if d)
+        if not set(statics) <= {"left", "right", "up", "down"}:
+            raise SystemExit(f"{name}: --statics takes directions among left,right,up,down, got {args.statics!r}")
         design = check_design(args.saccades, args.eccentric, args.random_sequences, args.saccade_ms * 1e-3,
                               args.random_ms * 1e-3)
         summary = rom.check(args.file, args.out, store=args.store, design=design, scheduler=args.scheduler,
-                            workers=args.workers, static_axes=axes)
+                            workers=args.workers, statics=statics)
         return 0 if all(v for v in summary["pass"].values()) else 1
     except (rom.RomError, ConfigError, ValueError, ConnectionError) as e:
         raise SystemExit(f"{name}: {e}")
@@ -339,8 +339,8 @@ def build_parser():
     rc.add_argument("--random-sequences", type=int, default=1, help="held-out random sequences (default 1)")
     rc.add_argument("--saccade-ms", type=float, default=120.0, help="time from one saccade to the next (default 120)")
     rc.add_argument("--random-ms", type=float, default=200.0, help="length of the random sequence (default 200)")
-    rc.add_argument("--static-axes", default="yaw,pitch", help="static positions at +-25 deg on these axes "
-                                                               "(default yaw,pitch)")
+    rc.add_argument("--statics", default="left,right,up,down",
+                    help="static positions at 25 deg (or the largest reachable) in these directions (default all 4)")
     for q in (rt, rc):
         q.add_argument("--store", default=None, help="one file per finished FE case (default: next to --out: "
                                                      "FILE.trajectories/ for train, OUT/trajectories/ for check)")

@@ -374,13 +374,13 @@ def _sha(path):
     return h.hexdigest()
 
 
-def static_cases(ladder, axes=("yaw", "pitch")):
-    """Rest, and +-25 deg (or the largest reachable) on each of `axes` as static holds."""
+def static_cases(ladder, directions=ts.SEMI_AXES):
+    """Rest, and 25 deg (or the largest reachable) in each of `directions` as static holds."""
     cases = [{"kind": "hold", "label": "rest", "gaze_deg": [0.0, 0.0], "activations": dict(ladder["rest"])}]
     for axis, (pos, neg) in enumerate((("left", "right"), ("down", "up"))):
-        if ("yaw", "pitch")[axis] not in axes:
-            continue
         for d, sign in ((pos, 1.0), (neg, -1.0)):
+            if d not in directions:
+                continue
             gaze = [0.0, 0.0]
             gaze[axis] = sign * STATIC_DEG
             acts, used = ts.step_activations(ladder, gaze)
@@ -389,7 +389,7 @@ def static_cases(ladder, axes=("yaw", "pitch")):
 
 
 def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=None, client=None, log=print,
-          static_axes=("yaw", "pitch")):
+          statics=ts.SEMI_AXES):
     """The held-out FE cases (design: training_set.check_design()) and the same with the ROM:
     errors, plots and a JSON summary in out_dir (check.json); returns the summary."""
     from ..reduced import ReducedModel
@@ -416,7 +416,7 @@ def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=No
     for c in cases:
         if json.dumps(c.get("profiles") or c.get("knots"), sort_keys=True) in trained:
             raise RomError(f"eye-orbit rom check: case {c['label']} is in the training set: not held out")
-    statics = static_cases(ladder, static_axes)
+    statics = static_cases(ladder, statics)
     log(f"eye-orbit rom check: {rom_file} (sha256 {sha[:12]}), model {model}, parameter set {pset}; "
         f"{len(cases)} held-out trajectories, {len(statics)} static holds; store {store}")
     cluster = Cluster(scheduler, workers, client)
@@ -430,7 +430,8 @@ def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=No
         cluster.close()
     summary = compare(fe, ro, muscles, out_dir)
     summary.update({"rom_file": rom_file, "rom_sha256": sha, "model": model, "parameter_set": pset,
-                    "design": asdict(design), "static_axes": list(static_axes), "wall_time_s": time.perf_counter() - t0, "machine": machine(),
+                    "design": asdict(design), "statics": [c["label"] for c in statics[1:]],
+                    "wall_time_s": time.perf_counter() - t0, "machine": machine(),
                     "rom_modes": rom.r, "rom_sampled": {"elements": int(len(rom.sampling.elements)),
                                                         "groups": int(len(rom.sampling.groups))}})
     with open(out_dir / "check.json", "w") as f:
