@@ -57,11 +57,16 @@ def _static_solver(sim):
     return StaticSolver(sim.model.problem, settings)
 
 
-def _hold(sim, activations, steps=4):
-    """Put `sim` at rest in the static equilibrium of `activations` (walked from its rest),
-    holding them; returns the state."""
+HOLD_STEP = 0.05  # largest activation change per load step of a static hold walked from rest
+
+
+def _hold(sim, activations):
+    """Put `sim` at rest in the static equilibrium of `activations`, walked from its rest in
+    load steps of at most HOLD_STEP activation (4 load steps from rest to 25 deg yaw ran for
+    over 20 minutes on the loaded machine), holding them; returns the state."""
     sim.reset()
     acts = {m: float(activations[m]) for m in sim.muscles}
+    steps = max(2, int(np.ceil(max(abs(acts[m] - sim.rest_activations[m]) for m in sim.muscles) / HOLD_STEP)))
     s = sim.state.copy()
     s.t = 0.0
     with sim.model.driven_by(ramp(dict(sim.rest_activations), acts)):
