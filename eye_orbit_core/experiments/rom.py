@@ -21,7 +21,7 @@ import numpy as np
 from .. import progress as progress_mod
 from .. import tasks
 from ..equilibrium import ramp
-from ..integrators import ConvergenceError, NewtonSettings, StaticSolver
+from ..integrators import ConvergenceError, NewtonSettings
 from ..reduced import training_set as ts
 from . import MAX_CUTS
 
@@ -50,13 +50,6 @@ def _simulation(model, parameter_set, backend="fe", rom=None):
     return _SIMULATIONS[key]
 
 
-def _static_solver(sim):
-    settings = NewtonSettings(max_iterations=40, shift_indefinite=True)
-    if hasattr(sim, "static_solver"):
-        return sim.static_solver(settings)
-    return StaticSolver(sim.model.problem, settings)
-
-
 HOLD_STEP = 0.05  # largest activation change per load step of a static hold walked from rest
 
 
@@ -70,7 +63,7 @@ def _hold(sim, activations):
     s = sim.state.copy()
     s.t = 0.0
     with sim.model.driven_by(ramp(dict(sim.rest_activations), acts)):
-        s = _static_solver(sim).solve(s, 1.0, steps=steps)
+        s = sim.static_solver(NewtonSettings(max_iterations=40, shift_indefinite=True)).solve(s, 1.0, steps=steps)
     s.t = 0.0
     lengths = sim.snapshot()[1]
     sim.restore((s, lengths))
@@ -120,7 +113,7 @@ def _static(sim, case, keep_state):
 
 
 def _envelope_warnings(sim):
-    return list(sim.envelope_warnings()) if hasattr(sim, "envelope_warnings") else []
+    return list(sim.envelope_warnings())
 
 
 def _trajectory(sim, case, keep_states):
