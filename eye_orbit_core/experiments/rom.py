@@ -295,9 +295,14 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
             states.append(s)
             acts.append(a)
     for c, r in results:
+        used.append(_case_record(c, r))
         if r.get("stopped"):
+            # the last states before a failed step can hold nearly inverted elements whose forces
+            # dwarf every other snapshot's: ECSW then fits those two elements and nothing else
             log(f"  case {c['label']}: stopped at {r['stopped']['t_s'] * 1e3:.1f} ms ({r['stopped']['reason']}); "
-                "its states up to there are used")
+                "not used")
+            used[-1]["used"] = False
+            continue
         if c["kind"] == "hold":
             if r.get("state") is not None:
                 ecsw_pick.append(len(states))
@@ -308,7 +313,6 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
             states.extend(r["states"])
             acts.extend(dict(zip(r["muscles"], a)) for a in r["activation"])
             ecsw_pick.extend(range(first, len(states), ecsw_every))
-        used.append(_case_record(c, r))
     selection = f"the static holds and every {ecsw_every}-th state of each trajectory"
     log(f"eye-orbit rom train: {len(states)} FE states, {len(ecsw_pick)} of them for ECSW ({selection}); fitting")
     meta = {"model_hash": hashes, "trained_eye": "left", "parameter_set": parameter_set, "model": model,
@@ -360,6 +364,7 @@ def _case_record(case, result):
     rec["steps"] = int(len(result["t"]) - 1) if "t" in result else 0
     rec["stopped"] = result.get("stopped")
     rec["wall_time_s"] = result.get("case_wall_time_s")
+    rec["used"] = True
     return rec
 
 
