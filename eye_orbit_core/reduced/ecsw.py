@@ -31,6 +31,7 @@ class ECSWReport:
     group_iterations: int
     n_elements: int
     n_groups: int
+    skipped_snapshots: int = 0  # with non-finite unit forces (an element inverted by the projection)
 
 
 def unit_contributions(full, rstate):
@@ -61,12 +62,20 @@ def train(full, snapshots, tol=1e-3, progress=None):
     for d in full.body_dof0:
         row_scale[d + 3:d + 6] = 1.0 / full.length_scale
     blocks_e, blocks_g = [], []
+    skipped = 0
     for k, s in enumerate(snapshots):
         Ce, Cg = unit_contributions(full, s)
+        if not (np.all(np.isfinite(Ce)) and np.all(np.isfinite(Cg))):
+            # the projection of an FE state can invert an element the FE state did not (the basis
+            # is truncated): such a snapshot says nothing about the forces the model will meet
+            skipped += 1
+            continue
         blocks_e.append(Ce.T * row_scale[:, None])
         blocks_g.append(Cg.T * row_scale[:, None])
         if progress:
             progress(k + 1, len(snapshots))
+    if not blocks_e:
+        raise ValueError(f"ECSW: all {len(snapshots)} snapshots have non-finite unit forces")
     sampling, fits = {}, {}
     for name, blocks in (("element", blocks_e), ("group", blocks_g)):
         n_units = blocks[0].shape[1]
@@ -86,5 +95,5 @@ def train(full, snapshots, tol=1e-3, progress=None):
         fits[name] = res
     report = ECSWReport(*(fits[k].residual if fits[k] else 0.0 for k in ("element", "group")),
                         *(fits[k].iterations if fits[k] else 0 for k in ("element", "group")),
-                        len(sampling["element"][0]), len(sampling["group"][0]))
+                        len(sampling["element"][0]), len(sampling["group"][0]), skipped)
     return Sampling(*sampling["element"], *sampling["group"]), report
