@@ -205,7 +205,9 @@ def _run(args, targets, hb):
     same = ["-p", f"model:={args.model}", "-p", f"parameter_set:={args.parameter_set}",
             "-p", f"backend:={args.backend}"] + (["-p", f"rom:={args.rom}"] if args.rom else [])
     gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", *same]
-    gen_cmd += ["-p", "mode:=live"] if live else ["-p", f"mode:={args.mode}",
+    # live targets: the planner's rule for the pulse (no dynamic search), so that a plan takes
+    # a few static solves and the next target is not waiting for it
+    gen_cmd += ["-p", "mode:=live", "-p", "search:=false"] if live else ["-p", f"mode:={args.mode}",
                                                    "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
     node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", *same,
                 "-p", "log.enabled:=true", "-p", f"log.path:={out}/",

@@ -111,7 +111,12 @@ def test_the_shipped_coarse_rom_loads_with_the_models_hash():
     assert meta["command"].startswith("eye-orbit rom train") and meta["wall_time_s"] > 0 and meta["machine"]["cpu"]
     env = meta["envelope"]
     assert len(env["q_min"]) == len(env["q_max"]) == m.r and set(env["activation_max"]) == set(MUSCLES)
-    assert len(meta["training"]) >= 10
+    used = [c for c in meta["training"] if c["used"]]
+    # the shipped model is trained on a partial set (docs/rom.md): holds, saccades and random
+    # sequences, every used case's states in it, stopped cases listed and not used
+    assert {"hold", "saccades", "random"} <= {c["kind"] for c in used}
+    assert all(c["stopped"] is None for c in used)
+    assert sum(c["steps"] for c in used) < meta["n_states"]
     with pytest.raises(ModelMismatchError, match="eye-orbit rom train"):
         ReducedModel.load(path, "0" * 16)
 
