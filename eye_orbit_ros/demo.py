@@ -6,9 +6,9 @@ executables, exactly as `ros2 run` would; when the sequence is done, stop the no
 
 Backend rom (the default): both run on the shipped reduced model at real_time_factor 1, and the
 demo itself acts as the vision system of an eye head: it publishes a sequence of gaze targets
-(4 directions, returns to primary, a 20 deg saccade) on the generator's ~/gaze_target, one every
-`--interval` s of the node's simulated time; the summary gives each target, where the eye held
-before the next one, and the measured real-time factor. Backend fe (`--backend fe`) is the FE
+(4 directions, returns to primary, a 20 deg saccade) on the generator's ~/gaze_target, each
+`--interval` s of the node's simulated time after the previous one's plan is done; the summary
+gives each target, where the eye held before the next one, and the measured real-time factor. Backend fe (`--backend fe`) is the FE
 demo as before: the generator's planned saccade(s) to `--targets` on the FE model.
 
 The children's output is streamed with a prefix (their progress lines: fraction done and ETA
@@ -135,12 +135,16 @@ def _targets(args):
     return pairs
 
 
+PLAN_OUTCOMES = ("saccade starts at", "nothing to do", "target dropped")  # the generator's line per live target
+
+
 class TargetPlayer:
     """The demo's vision system: publishes each gaze target on the generator's ~/gaze_target once the
-    node's simulated time (its ~/joint_states stamps) has moved `interval` s past the previous one,
-    and keeps the gaze the eye held just before each next target (or the end)."""
+    previous one's plan is done (outcomes(): how many of the generator's lines said so) and the
+    node's simulated time (its ~/joint_states stamps) has moved `interval` s past that, and keeps
+    the gaze the eye held just before each next target (or the end)."""
 
-    def __init__(self, targets, interval, domain_id):
+    def __init__(self, targets, interval, domain_id, outcomes):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -154,6 +158,7 @@ class TargetPlayer:
         self._msg = Vector3Stamped
         self.node.create_subscription(JointState, "/eye_dynamics/joint_states", self._on_state, 50)
         self.t_sim, self.position, self.next_at, self.k = None, None, None, 0
+        self.outcomes, self.waiting = outcomes, False
         self.held = []  # (target, (yaw, pitch) deg held before the next target)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -165,13 +170,15 @@ class TargetPlayer:
         self.position = (math.degrees(m.position[0]), math.degrees(m.position[1]))
         if self.next_at is None:
             self.next_at = self.t_sim + 0.05
-        if self.t_sim >= self.next_at and self.k <= len(self.targets):
+        if self.waiting and self.outcomes() >= self.k:  # the last target's plan is done: count from here
+            self.waiting, self.next_at = False, self.t_sim + self.interval
+        if not self.waiting and self.t_sim >= self.next_at and self.k <= len(self.targets):
             if self.k > 0:
                 self.held.append((self.targets[self.k - 1], self.position))
             if self.k < len(self.targets):
                 self._publish(*self.targets[self.k])
+                self.waiting = True
             self.k += 1
-            self.next_at += self.interval
 
     def _publish(self, yaw_deg, pitch_deg):
         import math
@@ -232,7 +239,8 @@ def _run(args, targets, hb):
         t_run = time.perf_counter()
         running = False
         if live:
-            player = TargetPlayer(targets, args.interval, int(env["ROS_DOMAIN_ID"]))
+            player = TargetPlayer(targets, args.interval, int(env["ROS_DOMAIN_ID"]),
+                                  lambda: sum(any(w in line for w in PLAN_OUTCOMES) for line in list(gen_lines)))
         while (gen.poll() is None) if not live else not player.finished:
             time.sleep(0.5)
             if not running and any("ready:" in line for line in node_lines):
