@@ -9,7 +9,7 @@
    `--interval` s of simulated time, and stamps every ~/joint_states and activation message on
    arrival. From those: the real-time factor per 100 ms of simulated time (median, worst), missed
    steps (gaps in the stamps), the spread of the step starts at RTF 1 (inter-arrival time minus dt,
-   p99), and the latency from a target to the generator's first new activation.
+   p99), and the latency from a target to the first activation of its plan (the generator's log).
    Then the same with the FE model behind the node (the generator still plans on the reduced
    model, so both nodes get the same commands), for the first target only (it cannot keep up).
 3. Two eyes: the same sequence with a left and a right node in namespaces and one generator
@@ -19,6 +19,7 @@ Run: .venv/bin/python benchmarks/bench_rom.py [--model coarse] [--rom FILE] [--s
 """
 import argparse
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -66,8 +67,8 @@ def planning(model, rom, with_fe):
 
 
 class Watch:
-    """Arrival times (monotonic s) of the stamps of each eye's ~/joint_states and of the
-    generator's activation messages, in a spinning rclpy node of this process."""
+    """Arrival times (monotonic s) of the stamps of each eye's ~/joint_states, in a spinning rclpy
+    node of this process, and a publisher of gaze targets."""
 
     def __init__(self, ctx, namespaces, target_topic):
         import rclpy
@@ -75,16 +76,12 @@ class Watch:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
         self.node = rclpy.create_node("bench_rom_watch", context=ctx)
         self.lock = threading.Lock()
         self.states = {ns: [] for ns in namespaces}     # (stamp ns, arrival, position)
-        self.acts = {ns: [] for ns in namespaces}       # (arrival, data)
         for ns in namespaces:
             self.node.create_subscription(JointState, f"{ns}/eye_dynamics/joint_states",
                                           lambda m, ns=ns: self._state(ns, m), QoSProfile(depth=5000))
-            self.node.create_subscription(Float64MultiArray, f"{ns}/eye_dynamics/activations",
-                                          lambda m, ns=ns: self._act(ns, m), QoSProfile(depth=5000))
         self.target = self.node.create_publisher(Vector3Stamped, target_topic, 10)
         self.Vector3Stamped = Vector3Stamped
         self.ex = SingleThreadedExecutor(context=ctx)
@@ -96,20 +93,16 @@ class Watch:
             self.states[ns].append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, time.monotonic(),
                                     tuple(m.position)))
 
-    def _act(self, ns, m):
-        with self.lock:
-            self.acts[ns].append((time.monotonic(), tuple(m.data)))
-
     def sim_time(self, ns):
         with self.lock:
             return self.states[ns][-1][0] * 1e-9 if self.states[ns] else None
 
     def publish_target(self, yaw_deg, pitch_deg):
-        from eye_orbit_core.movements import line_of_sight_from_fick
-        los = line_of_sight_from_fick(np.radians([yaw_deg, pitch_deg, 0.0]))
+        y, p = np.radians(yaw_deg), np.radians(pitch_deg)
         msg = self.Vector3Stamped()
-        msg.header.frame_id = ""  # the orbit frame
-        msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in los)
+        msg.header.frame_id = ""  # the orbit frame: x forward, y left, z up
+        msg.vector.x, msg.vector.y, msg.vector.z = (float(np.cos(p) * np.cos(y)), float(np.cos(p) * np.sin(y)),
+                                                    float(-np.sin(p)))
         self.target.publish(msg)
         return time.monotonic()
 
@@ -190,7 +183,6 @@ def live(model, rom, backend, namespaces, sequence, interval, max_wall, bag_dir)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)
     watch = Watch(ctx, namespaces, "/saccade_generator/gaze_target")
-    latencies = []
     try:
         t0 = time.monotonic()
         while any(watch.sim_time(ns) is None for ns in namespaces) or \
@@ -202,23 +194,10 @@ def live(model, rom, backend, namespaces, sequence, interval, max_wall, bag_dir)
         t_run = time.monotonic()
         for k, (yaw, pitch) in enumerate(sequence):
             ns = namespaces[0]
-            n_acts = len(watch.acts[ns])
             t_sim0 = watch.sim_time(ns)
-            t_pub = watch.publish_target(yaw, pitch)
-            base = watch.acts[ns][n_acts - 1][1] if n_acts else None
-            first = None
-            while True:
-                now = watch.sim_time(ns)
-                if first is None:
-                    with watch.lock:
-                        for w, data in watch.acts[ns][n_acts:]:
-                            if base is not None and max(abs(a - b) for a, b in zip(data, base)) > 1e-6:
-                                first = w - t_pub
-                                break
-                if now - t_sim0 >= interval or time.monotonic() - t_run > max_wall:
-                    break
+            watch.publish_target(yaw, pitch)
+            while watch.sim_time(ns) - t_sim0 < interval and time.monotonic() - t_run <= max_wall:
                 time.sleep(0.002)
-            latencies.append(first)
             if time.monotonic() - t_run > max_wall:
                 print(f"  {backend}: stopped after {k + 1} of {len(sequence)} targets: {max_wall:.0f} s of wall time")
                 break
@@ -228,18 +207,29 @@ def live(model, rom, backend, namespaces, sequence, interval, max_wall, bag_dir)
         rclpy.shutdown(context=ctx)
         for f in logs:
             f.close()
-    return {ns: figures(watch.states[ns], 1e-3) for ns in namespaces}, latencies
+    # the generator's own account of each live target: arrival -> first activation of its plan
+    said = re.findall(r"first activation published ([0-9.]+) s after the target arrived \(planning ([0-9.]+) s\)",
+                      (bag_dir / "generator.log").read_text())
+    return {ns: figures(watch.states[ns], 1e-3) for ns in namespaces}, [float(a) for a, _ in said]
+
+
+def _g(x, spec=".3g"):
+    return "n/a" if x is None else format(x, spec)
 
 
 def report(label, figs, latencies):
     for ns, f in figs.items():
+        if f["rtf_median"] is None:
+            print(f"  {label} {ns or 'one eye'}: {f['steps']} states over {f['simulated_s']:.3f} s simulated: "
+                  f"too few for a 100 ms window; overall RTF {_g(f['overall_rtf'])}")
+            continue
         print(f"  {label} {ns or 'one eye'}: {f['steps']} states over {f['simulated_s']:.2f} s simulated, "
               f"{f['gaps']} missed; RTF per 100 ms: median {f['rtf_median']:.3g}, worst {f['rtf_worst']:.3g} "
               f"(overall {f['overall_rtf']:.3g}); step-start spread p99 {ms(f['spread_p99'])}")
-    lat = [x for x in latencies if x is not None]
+    lat = list(latencies)
     if lat:
-        print(f"  {label}: target -> first new activation: median {ms(statistics.median(lat))}, "
-              f"max {ms(max(lat))} ({len(lat)} of {len(latencies)} targets)")
+        print(f"  {label}: target -> first activation of its plan (the generator's log): median "
+              f"{statistics.median(lat):.2f} s, max {max(lat):.2f} s ({len(lat)} targets planned)")
 
 
 def main():
