@@ -54,8 +54,10 @@ def test_demo_is_never_silent_for_5_s(tmp_path):
         (exe / name).write_text(f"#!{sys.executable}\n{body}")
         (exe / name).chmod(0o755)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    # backend fe: the flow in which the generator ends the run (the stand-ins publish nothing, so the
+    # rom flow's live targets would wait for a clock that never comes); the heartbeat is the same
     proc = subprocess.Popen([sys.executable, "-m", "eye_orbit_ros.demo", "--install", str(tmp_path / "install"),
-                             "--out", str(tmp_path / "out")], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             "--out", str(tmp_path / "out"), "--backend", "fe"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     times, lines = [time.monotonic()], []
     for line in proc.stdout:
