@@ -30,7 +30,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from support.machine import machine  # noqa: E402
+from support.machine import machine, median_time  # noqa: E402
 
 SEQUENCES = {  # step k (1 ms each) -> activations changed from the resting ones
     "A": (50, lambda k: {"MR": 0.6, "LR": 0.0} if k < 25 else {"MR": 0.3, "LR": 0.1}),
@@ -206,13 +206,7 @@ def components(sim, rom, state, repeats=100):
     r = rp.r
 
     def cpu(fn, n=repeats):
-        fn()
-        times = []
-        for _ in range(n):
-            t0 = time.process_time()
-            fn()
-            times.append(time.process_time() - t0)
-        return ms(statistics.median(times))
+        return ms(median_time(fn, n, time.process_time))
     s = state
     bc, bR, bv = Lift.bodies_of(s, r)
     act = rp.activation_at(s.t)

@@ -11,6 +11,7 @@ import pytest
 from eye_orbit_core import cli
 from eye_orbit_core.experiments import rom
 from eye_orbit_core.reduced import training_set as ts
+from eye_orbit_core.reduced.plant import ROM_DIR
 from eye_orbit_core.saccade import SaccadePlanner
 
 MUSCLES = ["LR", "MR", "SR", "IR"]
@@ -95,13 +96,13 @@ def test_cli_bad_arguments_give_clear_errors(tmp_path, capsys):
     fails(["rom"], "required")
 
 
-@pytest.mark.skipif(not (rom.SHIPPED_DIR / "coarse.npz").is_file(),
+@pytest.mark.skipif(not (ROM_DIR / "coarse.npz").is_file(),
                     reason="no coarse reduced model shipped yet: `eye-orbit rom train --model coarse` (docs/rom.md)")
 def test_the_shipped_coarse_rom_loads_with_the_models_hash():
     from eye_orbit_core import config
     from eye_orbit_core.reduced import ModelMismatchError, ReducedModel
     from eye_orbit_core.simulation import load_mesh, model_hash
-    path = rom.SHIPPED_DIR / "coarse.npz"
+    path = ROM_DIR / "coarse.npz"
     cfg = config.load("calibrated")
     hashes = {eye: model_hash(load_mesh("coarse", eye), cfg, eye) for eye in ("left", "right")}
     m = ReducedModel.load(path, hashes["left"])

@@ -32,14 +32,15 @@ def machine():
             f"numba {numba.__version__}, scikit-sparse {sks}"]
 
 
-def median_time(fn, repeats):
-    """Median wall time (s) of fn() over `repeats` calls, after one warm-up call (JIT)."""
+def median_time(fn, repeats, clock=time.perf_counter):
+    """Median time (s; wall, or `clock`, e.g. time.process_time) of fn() over `repeats` calls,
+    after one warm-up call (JIT)."""
     fn()
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times)
 
 

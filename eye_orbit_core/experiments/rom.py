@@ -7,7 +7,6 @@ Each case is a task of `run_case` (module level, so Dask can pickle it): a ladde
 step-activation searches, a static hold, or a trajectory stepped from its start (rest, or the
 static equilibrium of its start activations) with the case's activations set before each step.
 """
-import hashlib
 import json
 import os
 import platform
@@ -23,12 +22,12 @@ from .. import tasks
 from ..equilibrium import ramp
 from ..integrators import ConvergenceError, NewtonSettings
 from ..reduced import training_set as ts
+from ..reduced.plant import file_sha256
 from . import MAX_CUTS
 
 # the issue's targets for a reduced model against the FE (check summary)
 TARGETS = {"gaze_rms_deg": 0.1, "gaze_max_deg": 0.3, "final_position_deg": 0.1, "tension_rms_pct": 3.0,
            "tension_max_pct": 8.0, "rest_tension_pct": 1.0, "static_position_deg": 0.2}
-SHIPPED_DIR = Path(__file__).resolve().parents[1] / "data" / "rom"  # <model>.npz, what Simulation(backend="rom") loads
 STATIC_DEG = 25.0  # check's static positions: +-25 deg on both axes (or the largest reachable)
 
 
@@ -369,14 +368,6 @@ def _case_record(case, result):
 
 
 # ---------------------------------------------------------------------- check
-def _sha(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def static_cases(ladder, directions=ts.SEMI_AXES):
     """Rest, and 25 deg (or the largest reachable) in each of `directions` as static holds."""
     cases = [{"kind": "hold", "label": "rest", "gaze_deg": [0.0, 0.0], "activations": dict(ladder["rest"])}]
@@ -412,7 +403,7 @@ def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=No
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     store = Path(store or out_dir / "trajectories")
-    sha = _sha(rom_file)
+    sha = file_sha256(rom_file)
     muscles = list(ladder["rest"])
     cases = [ts.resolve(c, ladder, "left", muscles) for c in ts.trajectory_cases(design)]
     trained = {json.dumps(t.get("profiles") or t.get("knots"), sort_keys=True) for t in meta.get("training", [])}
