@@ -339,8 +339,8 @@ class Runner:
             msg = f"{what} ({e}); paused at the last good state"
             return self._fail(msg, msg + "; call ~/reset to continue")
         body = sim.state.bodies[0]
-        # the stepped coordinates: FE displacements, or the reduced model's q (backend rom)
-        coords = sim.state.q if getattr(sim, "backend", "fe") == "rom" else sim.state.u
+        # the stepped coordinates (Simulation.coordinates; the tests' stand-ins have only state.u)
+        coords = sim.coordinates if hasattr(sim, "coordinates") else sim.state.u
         if not (np.all(np.isfinite(coords)) and np.all(np.isfinite(body.R)) and np.all(np.isfinite(body.c))):
             msg = f"the step to t = {sim.t:.6f} s left a non-finite state; paused (call ~/reset)"
             return self._fail(msg, msg)

@@ -245,6 +245,15 @@ class Simulation:
     def t(self):
         return self.state.t
 
+    def _coordinates(self, state):
+        return state.q if self.backend == "rom" else state.u
+
+    @property
+    def coordinates(self):
+        """The stepped coordinates of the current state: the FE's displacements (n, 3), or the
+        reduced model's q."""
+        return self._coordinates(self.state)
+
     @property
     def problem(self):
         """What is stepped: the FE Problem, or the ReducedProblem of backend "rom"."""
@@ -307,8 +316,7 @@ class Simulation:
         # Newton can converge to a non-physical root after a violent command (the globe spun
         # through several radians in one step): refuse it instead of carrying it on
         turn = float(np.linalg.norm(log_so3(self.state.bodies[0].R.T @ new.bodies[0].R)))
-        field = new.q if self.backend == "rom" else new.u
-        if not np.isfinite(turn) or turn > self.MAX_TURN_PER_STEP or not np.all(np.isfinite(field)):
+        if not np.isfinite(turn) or turn > self.MAX_TURN_PER_STEP or not np.all(np.isfinite(self._coordinates(new))):
             raise ConvergenceError(f"non-physical step: the globe turned {turn:.3g} rad in {h:g} s "
                                    f"(more than {self.MAX_TURN_PER_STEP} rad); the state was not accepted")
         lengths = self._eye.muscle_lengths(new)
