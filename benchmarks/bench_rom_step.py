@@ -125,12 +125,12 @@ def load_or_train(sim, args):
 def rom_run(sim, rom, name, steps, settings, profile=False, exact_tangent=False):
     from eye_orbit_core import reduced
     from eye_orbit_core.gaze import fick_angles
-    from eye_orbit_core.reduced.outputs import SectionForce, region_elements
+    from eye_orbit_core.reduced.outputs import region_elements
     pb, model = sim.model.problem, sim.model
     rp = rom.problem_for(pb)
     rp.volume_hessian = exact_tangent
     ga = reduced.ReducedGeneralizedAlpha(rp, sim.rho_inf, settings, max_cuts=sim.max_cuts)
-    section = {m: SectionForce(rp, region_elements(pb, m), model._distal[m]) for m in sim.muscles}
+    section = {m: rom.section_for(rp, m, region_elements(pb, m), model._distal[m]) for m in sim.muscles}
     stretch = {m: rom.stretch_for(rp, m) for m in sim.muscles}
     timers = Timers()
     force_only, with_tangent = timers.wrap("evaluate", rp.evaluate), timers.wrap("tangent", rp.evaluate)
@@ -153,6 +153,8 @@ def rom_run(sim, rom, name, steps, settings, profile=False, exact_tangent=False)
         return np.array(fick_angles(R)), omega, tension, length
 
     sim.reset()  # the FE problem's activations drive the sampled elements
+    # as Simulation(backend="rom") does: the rest made exact, Newton's force scale the FE's at rest
+    rp.set_rest_equilibrium(rom.rest_state())
     s = rom.rest_state()
     rec = dict(cpu=[], wall=[], iterations=[], evaluations=[], tangents=[], gaze=[], split=[])
     prof = None
@@ -199,7 +201,7 @@ def ms(x):
 def components(sim, rom, state, repeats=100):
     """CPU time of the parts of one evaluation at a state of the run (median of repeats)."""
     from eye_orbit_core.reduced import kernels
-    from eye_orbit_core.reduced.outputs import SectionForce, region_elements
+    from eye_orbit_core.reduced.outputs import region_elements
     from eye_orbit_core.reduced.reduced_problem import Lift
     pb, model = sim.model.problem, sim.model
     rp = rom.problem_for(pb)
@@ -239,8 +241,9 @@ def components(sim, rom, state, repeats=100):
         u, v, rp.tets, rp.dN, rp.V0, rp.code, rp.params, rp.fibre, act, rp.nodal_vol, rp.eta, 600.0, True,
         rp.el_sel, rp.el_w, rp.W, rp._KB[:ne], rp._WB[:ne], fnode), repeats // 4)
     for m in sim.muscles:
-        sec = SectionForce(rp, region_elements(pb, m), model._distal[m])
-        out[f"section force {m} ({len(sec.cut)} straddling elements, {sec.n_elements} local)"] = cpu(
+        sec = rom.section_for(rp, m, region_elements(pb, m), model._distal[m])
+        kind = "trained" if m in rom.sections else "straddling"
+        out[f"section force {m} ({len(sec.cut)} {kind} elements, {sec.n_elements} local)"] = cpu(
             lambda: sec(s, model.w_a(m)))  # noqa: B023
         sw = rom.stretch_for(rp, m)
         out[f"stretch mean {m} ({len(sw.elements)} elements)"] = cpu(lambda: sw(s))  # noqa: B023

@@ -219,7 +219,7 @@ def _rom(args):
                 raise SystemExit(f"{name}: --out: directory {outdir!r} does not exist")
             if not args.out.endswith(".npz"):
                 raise SystemExit(f"{name}: --out must end in .npz, got {args.out!r}")
-            for opt in ("energy_tol", "ecsw_tol"):
+            for opt in ("energy_tol", "ecsw_tol", "section_tol"):
                 if not 0 < getattr(args, opt) < 1:
                     raise SystemExit(f"{name}: --{opt.replace('_', '-')} must be in (0, 1), got {getattr(args, opt)}")
             if args.ecsw_every < 1 or args.max_modes < 1:
@@ -230,7 +230,8 @@ def _rom(args):
             rom.train(args.model, args.parameter_set, args.out, store=args.store, design=design,
                       scheduler=args.scheduler, workers=args.workers, energy_tol=args.energy_tol,
                       max_modes=args.max_modes, ecsw_tol=args.ecsw_tol, ecsw_every=args.ecsw_every,
-                      command=" ".join(["eye-orbit"] + sys.argv[1:]), stored_only=args.stored_only)
+                      command=" ".join(["eye-orbit"] + sys.argv[1:]), stored_only=args.stored_only,
+                      section_tol=args.section_tol)
             return 0
         from .reduced.training_set import check_design
         statics = tuple(d for d in args.statics.split(",") if d)
@@ -329,6 +330,8 @@ def build_parser():
     rt.add_argument("--energy-tol", type=float, default=1e-9, help="POD: discarded energy fraction (default 1e-9)")
     rt.add_argument("--max-modes", type=int, default=120, help="POD: at most this many modes (default 120)")
     rt.add_argument("--ecsw-tol", type=float, default=1e-4, help="ECSW: relative fit tolerance (default 1e-4)")
+    rt.add_argument("--section-tol", type=float, default=1e-3,
+                    help="tension section weights: relative fit tolerance (default 1e-3)")
     rt.add_argument("--ecsw-every", type=int, default=20,
                     help="ECSW on the static holds and every Nth trajectory state (memory: one row block per "
                          "snapshot; default 20)")

@@ -77,15 +77,17 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
     Returns (state, stats); raises ConvergenceError.
     """
     reuse = settings.reuse_tangent and solver.has_factor(tag)
+    observe = getattr(solver, "observe", None)
     r, data, info = evaluate(state, not reuse)
     stats = NewtonStats()
     rn = np.linalg.norm(r)
-    scale = max(rn, np.linalg.norm(info["node_forces"]), 1e-300)
+    force = _force_scale(info)
+    scale = max(rn, force, 1e-300)
     stats.residuals.append(rn)
     total = np.zeros_like(r)
     floor = 1e-6 * problem.length_scale
     pot = None  # potential energy of `state`, carried over from the accepted trial
-    if rn <= settings.atol + settings.rtol * max(np.linalg.norm(info["node_forces"]), 1e-300):
+    if rn <= settings.atol + settings.rtol * max(force, 1e-300):
         return state, stats
     for it in range(1, settings.max_iterations + 1):
         if not np.isfinite(rn):
@@ -120,6 +122,9 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
                 raise ConvergenceError("line search found no finite residual (an element inverted?)")
             alpha *= 0.5
             stats.line_search_cuts += 1
+        # a solver that learns from each step (secant updates of a kept inverse) is told it
+        if observe is not None and np.isfinite(rn_t):
+            observe(alpha * dd, r_t - r)
         # with a kept factorization, refactor when it stops converging fast
         if settings.reuse_tangent:
             reuse = rn_t <= settings.reuse_ratio * rn
@@ -144,6 +149,15 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
             return state, stats
     raise ConvergenceError(f"Newton did not converge in {settings.max_iterations} iterations "
                            f"(residual {rn:.3e}, tolerance {settings.atol + settings.rtol * scale:.3e})")
+
+
+def _force_scale(info):
+    """The force level the residual tolerance is relative to: the problem's own (info's
+    "force_scale", e.g. a reduced model's, whose projected forces balance and carry no
+    reactions), else the norm of the node forces (reactions at fixed nodes included)."""
+    if "force_scale" in info:
+        return float(info["force_scale"])
+    return float(np.linalg.norm(info["node_forces"]))
 
 
 class StaticSolver:

@@ -363,3 +363,127 @@ def test_held_time_serves_activations_once_per_step_and_only_for_that_time():
     assert all(np.array_equal(r, outside) for r in inside)
     rp.evaluate(s, want_K=False)
     assert len(calls) == n + 3
+
+
+def test_trained_section_weights_give_the_tension_from_a_few_elements(tmp_path):
+    """SectionForce.train: a weighted subset of the straddling elements, fitted on every other
+    state of a trajectory, gives the exact section force on all of them (the fit's tolerance,
+    relative to each state's force, with a 10x margin for the states it did not see); the
+    model file keeps the weights."""
+    from eye_orbit_core.reduced.outputs import SectionForce, region_elements
+    pb, fe = fe_trajectory((6, 2, 2))
+    S = np.stack([s.u[pb._free_mask] for s in fe], axis=1)
+    V, _ = pod(S, 1e-8)
+    red = ReducedProblem(pb, V, fe[0].u)
+    distal = np.flatnonzero(pb.mesh.nodes[:, 0] > 0.3 * L)
+    muscle_el = region_elements(pb, "muscle")
+    states = [red.reduce(s) for s in fe]
+    acts = [float(pb.activation_at(s.t)[muscle_el][0]) for s in fe]
+    exact = SectionForce(red, muscle_el, distal)
+    tol = 1e-3
+    fitted = SectionForce.train(red, muscle_el, distal, states[::2], acts[::2], tol=tol)
+    assert 0 < len(fitted.cut_elements) < len(exact.cut_elements)
+    assert np.all(fitted.weights > 0)
+    for s, a in zip(states, acts):
+        f = exact(s, a)
+        assert np.linalg.norm(fitted(s, a) - f) <= 10 * tol * np.linalg.norm(f) * np.sqrt(len(states)), (s.t, f)
+    # the per-element parts sum to the exact force
+    parts = np.zeros((len(exact.cut_elements), 3))
+    f = exact(states[-1], acts[-1], parts)
+    assert np.allclose(parts.sum(axis=0), f, rtol=1e-12, atol=0)
+    with pytest.raises(ValueError, match="straddle"):
+        SectionForce(red, muscle_el, distal, cut=muscle_el[:3], weights=np.ones(3))
+    model = train(pb, fe, fe[0], energy_tol=1e-8, ecsw_tol=1e-2, ecsw_every=4,
+                  sections={"muscle": (muscle_el, distal, acts)}, section_tol=tol)
+    path = tmp_path / "rom.npz"
+    model.save(path)
+    back = ReducedModel.load(path)
+    rp = back.problem_for(pb)
+    s = rp.reduce(fe[-1])
+    assert np.array_equal(back.section_for(rp, "muscle", muscle_el, distal)(s, acts[-1]),
+                          model.section_for(model.problem_for(pb), "muscle", muscle_el, distal)(s, acts[-1]))
+    assert len(back.sections["muscle"][0]) < len(exact.cut_elements)
+    # a region without trained weights: the exact sum
+    assert len(back.section_for(rp, "other", muscle_el, distal).cut_elements) == len(exact.cut_elements)
+
+
+def test_secant_solver_learns_the_tangent_and_newton_needs_fewer_factorizations():
+    """Broyden's update makes the kept inverse satisfy the secant equation H y = s, and on a
+    nonlinear system with a stale tangent modified Newton with it reaches the same root with
+    fewer refactorizations than without."""
+    from eye_orbit_core.integrators import newton
+    from eye_orbit_core.reduced import DenseSymmetricSolver, SecantSolver
+    rng = np.random.default_rng(3)
+    Q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+    A = Q @ np.diag(np.linspace(1.0, 4.0, 6)) @ Q.T
+    b = rng.standard_normal(6)
+
+    def res(x):
+        return A @ x + 0.5 * x ** 3 - b
+
+    def jac(x):
+        return A + np.diag(1.5 * x ** 2)
+
+    s = SecantSolver()
+    x0 = np.zeros(6)
+    s.solve(jac(x0), res(x0), "t")
+    step = 0.3 * rng.standard_normal(6)
+    y = res(x0 + step) - res(x0)
+    s.observe(step, y)
+    assert np.allclose(s.resolve(y), step, rtol=1e-10, atol=1e-12) and s.updates == 1
+
+    class Vec:
+        length_scale = 1.0
+
+        @staticmethod
+        def matrix(data):
+            return data
+
+    class State:
+        def __init__(self, x):
+            self.x = x
+
+    def evaluate(st, want_K=True):
+        return res(st.x), (jac(st.x) if want_K else None), {"node_forces": b, "energy": 0.0}
+
+    def build(st, dd):
+        return State(st.x + dd)
+
+    settings = NewtonSettings(rtol=1e-12, increment_tol=1e-12, reuse_tangent=True, reuse_ratio=0.5,
+                              max_iterations=60, line_search=False)
+    roots, facts = {}, {}
+    for name, solver in (("dense", DenseSymmetricSolver()), ("secant", SecantSolver())):
+        solver.solve(jac(x0), res(x0), "t")  # a stale tangent, kept from "an earlier step"
+        solver.factorizations = 0
+        st, stats = newton(Vec, State(x0 + 0.8), evaluate, build, solver, settings, tag="t")
+        roots[name], facts[name] = st.x, solver.factorizations
+    assert np.linalg.norm(res(roots["secant"])) <= 1e-10
+    assert np.allclose(roots["secant"], roots["dense"], atol=1e-9)
+    assert facts["secant"] < facts["dense"], facts
+
+
+def test_newton_tolerance_is_relative_to_the_problems_force_scale():
+    """info["force_scale"] replaces the node-force norm as the residual tolerance's scale (a
+    reduced model's projected forces balance and carry no reactions): a larger scale stops
+    Newton earlier on the same problem."""
+    from eye_orbit_core.integrators import newton
+    from eye_orbit_core.reduced import DenseSymmetricSolver
+
+    class Vec:
+        length_scale = 1.0
+
+        @staticmethod
+        def matrix(data):
+            return data
+
+    def run(scale):
+        def evaluate(x, want_K=True):
+            info = {"node_forces": np.zeros(1), "energy": 0.0}
+            if scale is not None:
+                info["force_scale"] = scale
+            return np.array([x[0] + x[0] ** 3 - 1.0]), np.array([[1.0 + 3 * x[0] ** 2]]), info
+        settings = NewtonSettings(rtol=1e-6, increment_tol=1.0, line_search=False)
+        return newton(Vec, np.array([3.0]), evaluate, lambda x, dd: x + dd, DenseSymmetricSolver(), settings)[1]
+    tight, loose = run(None), run(1e4)
+    assert loose.iterations < tight.iterations
+    assert loose.residuals[-1] <= 1e-6 * 1e4 < loose.residuals[-2]

@@ -252,7 +252,7 @@ def default_store(out):
 
 def train(model, parameter_set, out, store=None, design=None, scheduler=None, workers=None, energy_tol=1e-9,
           max_modes=120, ecsw_tol=1e-4, ecsw_every=20, stretch_tol=1e-4, command=None, stored_only=False,
-          client=None, log=print):
+          client=None, log=print, section_tol=1e-3):
     """Run (or read from the store) the FE cases of `design` and fit a ReducedModel to every state
     they visited; write it to `out` and return it. stored_only: fit on the cases already in the
     store (for a run that has to be stopped; the metadata lists the cases used)."""
@@ -323,7 +323,8 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
     try:
         rom = reduced.train(sim.model.problem, states, sim.rest_state, energy_tol=energy_tol, max_modes=max_modes,
                             ecsw_tol=ecsw_tol, ecsw_states=ecsw_pick, metadata=meta, stretch_regions=sim.muscles,
-                            stretch_tol=stretch_tol, activations=acts, progress=bar)
+                            stretch_tol=stretch_tol, activations=acts, progress=bar,
+                            sections=_sections(sim, acts), section_tol=section_tol)
     finally:
         bar.close()
     rom.metadata["fit_wall_time_s"] = time.perf_counter() - t_fit
@@ -338,6 +339,15 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
         f"{m['ecsw']['n_groups']} groups sampled; FE {m['fe_case_wall_time_s']:.0f} s in the tasks, fit "
         f"{m['fit_wall_time_s']:.0f} s, total {m['wall_time_s']:.0f} s")
     return rom
+
+
+def _sections(sim, activations):
+    """What reduced.train needs to fit each muscle's section weights: its elements, the distal
+    nodes its tension is measured before, and its w_a in each training state."""
+    from ..reduced.outputs import region_elements
+    m = sim.model
+    return {k: (region_elements(m.problem, k), m._distal[k], [m.w_a(k, activations=a) for a in activations])
+            for k in sim.muscles}
 
 
 def _stored(cases, store, hashes):

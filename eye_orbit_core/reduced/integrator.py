@@ -8,12 +8,15 @@ from ..integrators import GeneralizedAlpha, NewtonSettings
 
 SHIFT_LEVELS = (0.0, 1e-3, 1e-2, 1e-1, 1.0)  # as linear.SHIFT_LEVELS: K + s diag(|K|)
 
-# Newton settings for stepping a reduced model in real time (docs/rom.md, "Online cost"). The
-# factorization of the (r + 6)^2 tangent is free but its evaluation is not, and an iteration
-# costs one residual evaluation: refactor as soon as an iteration reduces the residual by less
-# than 10x. rtol and increment_tol 1e-5 move the coarse eye's gaze by less than 1e-6 deg from a
-# 1e-10 solve, six orders of magnitude below the reduced model's own error against the FE.
-REALTIME_NEWTON = NewtonSettings(rtol=1e-5, increment_tol=1e-5, reuse_tangent=True, reuse_ratio=0.1,
+# Newton settings for stepping a reduced model in real time (docs/rom.md, "Online cost"). A
+# tangent costs several residual evaluations and its factorization is free, so the kept inverse
+# is improved by secant updates (SecantSolver) and refactored only when an iteration reduces the
+# residual by less than half. The residual tolerance is relative to the FE's force level at rest
+# (ReducedProblem.force_scale); the increment test asks the last correction to be 1e-3 of the
+# step's change. Together they move the coarse eye's gaze by less than 1e-5 deg from a 1e-10
+# solve (benchmarks/bench_rom_step.py), four orders of magnitude below the reduced model's own
+# error against the FE.
+REALTIME_NEWTON = NewtonSettings(rtol=1e-5, increment_tol=1e-3, reuse_tangent=True, reuse_ratio=0.5,
                                  shift_indefinite=True, max_iterations=40)
 
 
@@ -35,6 +38,9 @@ class DenseSymmetricSolver:
         return (self._chol is not None or self._lu is not None) and self._tag == tag
 
     def resolve(self, b):
+        return self._with_factor(b)
+
+    def _with_factor(self, b):
         if self._chol is not None:
             return sla.cho_solve(self._chol, b, check_finite=False)
         return sla.lu_solve(self._lu, b, check_finite=False)
@@ -52,9 +58,45 @@ class DenseSymmetricSolver:
                 self.fallbacks += s == 0
                 continue
             self.shifted += s > 0
-            return self.resolve(b)
+            return self._with_factor(b)
         self._lu = sla.lu_factor(A, check_finite=False)
-        return self.resolve(b)
+        return self._with_factor(b)
+
+
+class SecantSolver(DenseSymmetricSolver):
+    """DenseSymmetricSolver that keeps the inverse of the factored tangent explicitly and
+    improves it after every Newton iteration with Broyden's rank-one update (the "good" one,
+    applied to the inverse by Sherman-Morrison) from the correction s and the residual change
+    y it caused. A reduced tangent costs several residuals to evaluate; the update costs
+    O(n^2) for n = r + 6, learns how the tangent drifts within and across time steps (the
+    activation and the force-velocity factor change it), and keeps modified Newton's
+    convergence fast with far fewer tangent evaluations. The update leaves the inverse
+    unsymmetric; the fixed point (r = 0) is what it was."""
+
+    def __init__(self, shift_indefinite=False):
+        super().__init__(shift_indefinite)
+        self._H = None
+        self.updates = 0
+
+    def has_factor(self, tag=None):
+        return self._H is not None and self._tag == tag
+
+    def solve(self, A, b, tag=None):
+        super().solve(A, b, tag)
+        self._H = self._with_factor(np.eye(len(b)))
+        return self._H @ b
+
+    def resolve(self, b):
+        return self._H @ b
+
+    def observe(self, s, y):
+        """H <- H + (s - H y) s^T H / (s^T H y), skipped when the denominator is degenerate."""
+        Hy = self._H @ y
+        den = float(s @ Hy)
+        if not np.isfinite(den) or abs(den) <= 1e-12 * np.linalg.norm(s) * np.linalg.norm(Hy):
+            return
+        self._H += np.outer(s - Hy, s @ self._H) / den
+        self.updates += 1
 
 
 class ReducedGeneralizedAlpha(GeneralizedAlpha):
@@ -63,7 +105,7 @@ class ReducedGeneralizedAlpha(GeneralizedAlpha):
 
     def __init__(self, reduced_problem, rho_inf=0.8, settings=None, max_cuts=4):
         super().__init__(reduced_problem, rho_inf, settings, max_cuts)
-        self.solver = DenseSymmetricSolver(self.settings.shift_indefinite)
+        self.solver = SecantSolver(self.settings.shift_indefinite)
 
     def _step(self, base, h):
         with self.problem.holding_time(base.t + h):  # activations and loads at t_n+1, once per step

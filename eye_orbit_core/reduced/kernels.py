@@ -353,12 +353,13 @@ def stretch_mean(q, bc, bR, Vloc, u0, node_body, X, tets, dN, fibre, wV):
 
 @_njit
 def section_force(q, qv, bc, bR, bv, Vloc, u0, node_body, X, tets, dN, V0, code, params, fibre, act, nodal_vol, eta,
-                  cut, corner_g, g_ptr, g_el, gV, gcode, gparams, distal):
-    """Sum over the elements `cut` (those straddling a section) of their internal forces on the
-    nodes flagged `distal`: the force the rest of the body exerts across the section. Nodal
-    pressures come from the groups corner_g (cut, 4) of each element's corners, their J_g from
-    the patch elements g_el[g_ptr[g]:g_ptr[g+1]]. The local nodes are lifted from the reduced
-    state first (lift_nodes)."""
+                  cut, corner_g, g_ptr, g_el, gV, gcode, gparams, distal, weights, parts):
+    """Weighted sum over the elements `cut` (those straddling a section, or a trained subset of
+    them) of their internal forces on the nodes flagged `distal`: the force the rest of the body
+    exerts across the section. Nodal pressures come from the groups corner_g (cut, 4) of each
+    element's corners, their J_g from the patch elements g_el[g_ptr[g]:g_ptr[g+1]]. The local
+    nodes are lifted from the reduced state first (lift_nodes). parts (len(cut), 3), if not
+    empty, receives each element's own (unweighted) contribution (for training weights)."""
     u = np.empty((Vloc.shape[0], 3))
     v = np.empty((Vloc.shape[0], 3))
     lift_nodes(q, qv, bc, bR, bv, Vloc, u0, node_body, X, True, u, v)
@@ -388,8 +389,12 @@ def section_force(q, qv, bc, bR, bv, Vloc, u0, node_body, X, tets, dN, V0, code,
         e = cut[t]
         _element(e, u, v, u, tets, dN, V0, code, params, fibre, act, nodal_vol, pbar, eta, zero, 0.0, 0.0, False,
                  fe, Ke, S3, S9, F, Fd, H, P, A, D)
-        for a in range(4):
-            if distal[tets[e, a]]:
-                for i in range(3):
-                    out[i] += fe[a, i]
+        for i in range(3):
+            c = 0.0
+            for a in range(4):
+                if distal[tets[e, a]]:
+                    c += fe[a, i]
+            out[i] += weights[t] * c
+            if parts.shape[0]:
+                parts[t, i] = c
     return out

@@ -25,16 +25,27 @@ def region_elements(problem, region):
 
 
 class SectionForce:
-    """Exact internal force across a section of a region: its elements' forces on `distal`
-    nodes, from the elements that have nodes on both sides."""
+    """Internal force across a section of a region: its elements' forces on `distal` nodes, from
+    the elements that have nodes on both sides (exact), or from a trained, weighted subset of
+    them (``train``: tens of elements instead of hundreds, for the node's 1 kHz outputs)."""
 
-    def __init__(self, rp, elements, distal):
+    def __init__(self, rp, elements, distal, cut=None, weights=None):
+        """cut, weights: a subset of the straddling elements (assembler indices) and their
+        non-negative weights (default: all straddling elements at weight 1, the exact force)."""
         pb, asm = rp.problem, rp.problem.assembler
         elements = np.asarray(elements, np.int64)
         is_distal = np.zeros(pb.mesh.n_nodes, bool)
         is_distal[distal] = True
         d = is_distal[asm.tets[elements]]
-        cut = elements[d.any(axis=1) & ~d.all(axis=1)]
+        straddling = elements[d.any(axis=1) & ~d.all(axis=1)]
+        if cut is None:
+            cut, weights = straddling, np.ones(len(straddling))
+        else:
+            cut, weights = np.asarray(cut, np.int64), np.asarray(weights, float)
+            if cut.shape != weights.shape or not np.all(np.isin(cut, straddling)) or np.any(weights < 0):
+                raise ValueError("section weights must be non-negative, one per element, on elements that "
+                                 "straddle the section")
+        self.cut_elements, self.weights = cut, weights
         q = np.searchsorted(asm.nv_elems, cut)
         nodal = asm.nodal_vol[cut]
         groups = np.unique(asm.corner_g[q[nodal]]) if nodal.any() else np.zeros(0, np.int64)
@@ -55,16 +66,40 @@ class SectionForce:
         self.distal = is_distal[nodes]
         self.lift = Lift(pb, rp.Vn, rp.u_rest, nodes)
         self.n_elements = len(L)
+        self._no_parts = np.zeros((0, 3))
 
-    def __call__(self, state, activation):
+    def __call__(self, state, activation, parts=None):
         """Force (N) of the section's far side on the distal side, at a per-element (or scalar)
-        activation of the Hill or Ehret term."""
+        activation of the Hill or Ehret term. parts (len(cut), 3), if given, receives each cut
+        element's own contribution."""
         r = self.lift.r
         act = np.broadcast_to(np.asarray(activation, float), (len(self.V0),)).copy()
         return kernels.section_force(state.q, state.v[:r], *Lift.bodies_of(state, r), *self.lift.rows, self.tets,
                                      self.dN, self.V0, self.code, self.params, self.fibre, act, self.nodal_vol,
                                      self.eta, self.cut, self.corner_g, self.g_ptr, self.g_el, self.gV, self.gcode,
-                                     self.gparams, self.distal)
+                                     self.gparams, self.distal, self.weights,
+                                     self._no_parts if parts is None else parts)
+
+    @classmethod
+    def train(cls, rp, elements, distal, states, activations, tol=1e-3):
+        """A weighted subset of the straddling elements whose force matches the exact one on
+        every training state (reduced states, with the muscle's w_a of each): an ECSW fit of
+        the three force components, each state scaled by its own force (floored at 1e-2 of the
+        largest) so that quiet and pulling states count alike. Raises ValueError when tol
+        cannot be met."""
+        exact = cls(rp, elements, distal)
+        blocks, norms = [], []
+        for s, a in zip(states, activations):
+            parts = np.zeros((len(exact.cut_elements), 3))
+            norms.append(np.linalg.norm(exact(s, a, parts)))
+            blocks.append(parts.T)
+        floor = 1e-2 * max(max(norms), 1e-300)
+        G = np.vstack([b / max(n, floor) for b, n in zip(blocks, norms)])
+        res = nnls(G, G.sum(axis=1), tol)
+        if not res.converged:
+            raise ValueError(f"section weights cannot meet tolerance {tol:g} (reached {res.residual:.3g})")
+        keep = np.flatnonzero(res.x > 0)
+        return cls(rp, elements, distal, exact.cut_elements[keep], res.x[keep])
 
 
 def fibre_stretch(u, tets, dN, fibre):

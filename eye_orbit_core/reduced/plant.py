@@ -11,7 +11,7 @@ import numpy as np
 
 from ..integrators import StaticSolver
 from .integrator import REALTIME_NEWTON, DenseSymmetricSolver, ReducedGeneralizedAlpha
-from .outputs import SectionForce, region_elements
+from .outputs import region_elements
 from .reduced_model import ReducedModel
 from .reduced_problem import Lift
 
@@ -72,7 +72,8 @@ class ReducedEye:
         # of the tangent's cost, the same Newton iterations on the eye (docs/rom.md, online cost)
         rp.volume_hessian = False
         pb = model.problem
-        self.section = {m: SectionForce(rp, region_elements(pb, m), model._distal[m]) for m in model.muscles}
+        # tensions from the trained section weights where the file has them, else exact
+        self.section = {m: rom.section_for(rp, m, region_elements(pb, m), model._distal[m]) for m in model.muscles}
         self.stretch = {m: rom.stretch_for(rp, m) for m in model.muscles if m in rom.stretch}
         # muscles without trained stretch weights: their exact length from their own nodes
         self._length_lift = {m: Lift(pb, rp.Vn, rp.u_rest, np.unique(model._muscle_asm[m].tets))

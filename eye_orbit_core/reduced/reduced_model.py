@@ -1,5 +1,6 @@
 """A trained reduced model in one .npz file: basis, expansion point, rest state, sampled units
-and weights, projected mass, the stretch weights of its muscles' path lengths, and metadata
+and weights, projected mass, the stretch weights of its muscles' path lengths and the section
+weights of their tensions, and metadata
 (the FE model hash it was trained for, the parameter set, the training commands and fit
 residuals). Loading it checks the hash: a reduced model is only valid for the FE model it was
 trained from."""
@@ -10,7 +11,7 @@ import numpy as np
 
 from ..problem import BodyState
 from .inertia import ReducedInertia
-from .outputs import StretchWeights
+from .outputs import SectionForce, StretchWeights
 from .reduced_problem import ReducedProblem, ReducedState, Sampling, basis_node_field
 
 _MIRROR = np.array([1.0, -1.0, 1.0])
@@ -31,6 +32,7 @@ class ReducedModel:
     inertia: dict                 # ReducedInertia.arrays()
     metadata: dict = field(default_factory=dict)  # model_hash, parameter_set, training, fits
     stretch: dict = field(default_factory=dict)   # region -> (elements, weights) of its fibre-stretch mean
+    sections: dict = field(default_factory=dict)  # region -> (elements, weights) of its section force
 
     @property
     def r(self):
@@ -46,6 +48,13 @@ class ReducedModel:
         if region not in self.stretch:
             raise KeyError(f"no stretch weights for {region!r} in this reduced model (has {sorted(self.stretch)})")
         return StretchWeights(rp, *self.stretch[region])
+
+    def section_for(self, rp, region, elements, distal):
+        """A region's SectionForce across the section before `distal`: the trained weighted subset
+        where this model has one, else the exact sum over every straddling element."""
+        if region in self.sections:
+            return SectionForce(rp, elements, distal, *self.sections[region])
+        return SectionForce(rp, elements, distal)
 
     def rest_state(self, t=0.0):
         """The resting state in reduced coordinates (q = 0 at u_rest, no motion)."""
@@ -83,7 +92,8 @@ class ReducedModel:
         bodies = [BodyState(b.c * _MIRROR, S @ b.R @ S) for b in self.rest_bodies]
         inertia = ReducedInertia(problem.finalize(), basis_node_field(problem, V)).arrays()
         meta = dict(self.metadata, mirrored_from=self.metadata.get("trained_eye", "left"))
-        return ReducedModel(V, self.u_rest * _MIRROR, bodies, self.sampling, inertia, meta, dict(self.stretch))
+        return ReducedModel(V, self.u_rest * _MIRROR, bodies, self.sampling, inertia, meta, dict(self.stretch),
+                            dict(self.sections))
 
     def save(self, path):
         arrays = {"V": self.V, "u_rest": self.u_rest,
@@ -91,10 +101,12 @@ class ReducedModel:
                   "rest_R": np.array([b.R for b in self.rest_bodies]).reshape(-1, 3, 3),
                   "elements": self.sampling.elements, "element_weights": self.sampling.element_weights,
                   "groups": self.sampling.groups, "group_weights": self.sampling.group_weights,
-                  "metadata": np.array(json.dumps({"format": FORMAT, **self.metadata, "stretch": sorted(self.stretch)},
-                                                  default=str))}
+                  "metadata": np.array(json.dumps({"format": FORMAT, **self.metadata, "stretch": sorted(self.stretch),
+                                                   "sections": sorted(self.sections)}, default=str))}
         for region, (el, w) in self.stretch.items():
             arrays[f"stretch_elements/{region}"], arrays[f"stretch_weights/{region}"] = el, w
+        for region, (el, w) in self.sections.items():
+            arrays[f"section_elements/{region}"], arrays[f"section_weights/{region}"] = el, w
         arrays.update({f"mass_{k}": np.asarray(v) for k, v in self.inertia.items()})
         np.savez_compressed(path, **arrays)
 
@@ -113,9 +125,11 @@ class ReducedModel:
                                      "train it again with `eye-orbit rom train`")
                 bodies = [BodyState(c.copy(), R.copy()) for c, R in zip(d["rest_c"], d["rest_R"])]
                 stretch = {k: (d[f"stretch_elements/{k}"], d[f"stretch_weights/{k}"]) for k in meta.pop("stretch", [])}
+                sections = {k: (d[f"section_elements/{k}"], d[f"section_weights/{k}"])
+                            for k in meta.pop("sections", [])}
                 model = cls(d["V"], d["u_rest"], bodies,
                             Sampling(d["elements"], d["element_weights"], d["groups"], d["group_weights"]),
-                            {k: d[f"mass_{k}"] for k in ReducedInertia.ARRAYS}, meta, stretch)
+                            {k: d[f"mass_{k}"] for k in ReducedInertia.ARRAYS}, meta, stretch, sections)
             except KeyError as e:
                 raise ValueError(f"reduced model {path}: missing {e}; "
                                  "train it again with `eye-orbit rom train`") from None

@@ -159,6 +159,8 @@ class ReducedProblem:
         # a constant generalized force added to the residual (see set_rest_equilibrium)
         self.force_offset = np.zeros(self.n_dofs)
         self._offset_R = [np.eye(3) for _ in self.bodies]
+        # the force level Newton's residual tolerance is relative to (set_rest_equilibrium)
+        self.force_scale = None
 
     # ------------------------------------------------------------------ set-up
     def _build_local(self, Vn):
@@ -332,7 +334,10 @@ class ReducedProblem:
         self._external(state, Rs, res, moments)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             self._body_terms(i, b, bs, state, moments[i], res, K, cM, cV, aM, dynamic, want_K)
-        return res, (0.5 * (K + K.T) if want_K else None), {"energy": energy, "node_forces": scale}
+        info = {"energy": energy, "node_forces": scale}
+        if self.force_scale is not None:
+            info["force_scale"] = max(self.force_scale, float(np.linalg.norm(scale)))
+        return res, (0.5 * (K + K.T) if want_K else None), info
 
     def _external(self, state, Rs, res, moments):
         """res -= W^T f_ext of the dead node loads; moments -= their moments on carried nodes."""
@@ -412,10 +417,19 @@ class ReducedProblem:
         constant force is the gradient of a linear potential (q and the centres; for the
         rotations a torque fixed in the body), so the model stays Lagrangian; without it a
         1e-4 fit of two large, nearly cancelling force families leaves a rest torque that
-        turns the resting eye by tenths of a degree."""
+        turns the resting eye by tenths of a degree.
+
+        Also sets force_scale, the force level Newton's tolerances are relative to, to the FE's
+        node-force norm at rest (reactions at the fixed nodes included, as the FE's Newton
+        measures it). The projected forces alone balance to nearly zero at any equilibrium, so
+        a tolerance relative to them asks a hold step for a 1e-5 reduction of an already tiny
+        predictor residual: five iterations where the FE's criterion needs one or two."""
         self.force_offset = np.zeros(self.n_dofs)
+        self.force_scale = None
         self.force_offset = -self.evaluate(rest, dynamic=False, want_K=False)[0]
         self._offset_R = [bs.R.copy() for bs in rest.bodies]
+        info = self.problem.evaluate(self.lift(rest), dynamic=False, want_K=False)[2]
+        self.force_scale = float(np.linalg.norm(info["node_forces"]))
 
     def _add_offset(self, state, res):
         """res += the gradient of the offset's potential f0 . (q, c) + tau0 . log(R0^T R); returns

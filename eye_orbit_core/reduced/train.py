@@ -6,19 +6,22 @@ import numpy as np
 
 from . import ecsw
 from .basis import pod
-from .outputs import StretchWeights, region_elements
+from .outputs import SectionForce, StretchWeights, region_elements
 from .reduced_model import ReducedModel
 from .reduced_problem import ReducedProblem
 
 
 def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3, ecsw_every=1, metadata=None,
-          stretch_regions=(), stretch_tol=1e-4, progress=None, ecsw_states=None, activations=None):
+          stretch_regions=(), stretch_tol=1e-4, progress=None, ecsw_states=None, activations=None, sections=None,
+          section_tol=1e-3):
     """A ReducedModel from FE states (e.g. every step of a few trajectories).
 
     rest: the FE State the tissue is expanded about (it must meet the prescribed values);
     ecsw_every: use every k-th state for the weights (the basis uses all); or ecsw_states: the
     indices of the states to use (ECSW holds one row block per snapshot: memory bounds it);
     stretch_regions: regions (muscles) whose fibre-stretch mean gets ECSW weights too;
+    sections: {region: (elements, distal nodes, w_a of each state)}: regions (muscles) whose
+    section force (tension) gets trained weights too (SectionForce.train, to section_tol);
     activations: the {muscle: a} of each state, for the envelope (metadata "envelope": the range
     of q = V^T (d - u_rest) and of each activation over the training states).
     """
@@ -30,8 +33,8 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     S = np.stack([s.u[free] - rest.u[free] for s in states], axis=1)
     V, sigma = pod(S, energy_tol, max_modes)
     full = ReducedProblem(problem, V, rest.u)
-    picked = states[::ecsw_every] if ecsw_states is None else [states[i] for i in ecsw_states]
-    snaps = [full.reduce(s) for s in picked]
+    pick = list(range(0, len(states), ecsw_every)) if ecsw_states is None else list(ecsw_states)
+    snaps = [full.reduce(states[i]) for i in pick]
     sampling, report = ecsw.train(full, snaps, ecsw_tol, progress)
     energy_left = float(1.0 - np.sum(sigma[:V.shape[1]] ** 2) / np.sum(sigma ** 2))
     meta = dict(metadata or {})
@@ -43,8 +46,14 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
         sw = StretchWeights.train(full, region_elements(problem, region), snaps, stretch_tol)
         stretch[region] = (sw.elements, sw.weights)
     meta["stretch_tol"] = stretch_tol
+    section_weights = {}
+    for region, (elements, distal, w_a) in (sections or {}).items():
+        sf = SectionForce.train(full, elements, distal, snaps, [w_a[i] for i in pick], section_tol)
+        section_weights[region] = (sf.cut_elements, sf.weights)
+    if sections:
+        meta["section_tol"] = section_tol
     model = ReducedModel(V, rest.u.copy(), [b.copy() for b in rest.bodies], sampling, full.inertia.arrays(), meta,
-                         stretch)
+                         stretch, section_weights)
     return model
 
 
