@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..integrators import StaticSolver
-from .integrator import REALTIME_NEWTON, DenseSymmetricSolver, ReducedGeneralizedAlpha
+from .integrator import REALTIME_NEWTON, ReducedGeneralizedAlpha, SecantSolver
 from .outputs import region_elements
 from .reduced_model import ReducedModel
 from .reduced_problem import Lift
@@ -39,12 +39,13 @@ def file_sha256(path):
 
 
 class ReducedStaticSolver(StaticSolver):
-    """StaticSolver on a ReducedProblem: dense solver; prescribed values are constants of
-    u_rest, so there is nothing to predict."""
+    """StaticSolver on a ReducedProblem: dense solver with secant updates (used when the settings
+    reuse the tangent: a reduced tangent costs several residuals, its factorization nothing);
+    prescribed values are constants of u_rest, so there is nothing to predict."""
 
     def __init__(self, reduced_problem, settings=None, max_cuts=6):
         super().__init__(reduced_problem, settings, max_cuts)
-        self.solver = DenseSymmetricSolver(self.settings.shift_indefinite)
+        self.solver = SecantSolver(self.settings.shift_indefinite)
 
     def _predict(self, trial, t):
         pass
