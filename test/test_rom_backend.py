@@ -83,9 +83,9 @@ def test_reset_and_restore_repeat_a_run_exactly(fe_run, rom_file):
         assert np.array_equal(a["quaternion_xyzw"], b["quaternion_xyzw"])
         assert a["muscle_tension"] == b["muscle_tension"]
     # a restored run starts with a fresh integrator (no kept tangent), as the FE's: the same to
-    # the Newton tolerance, not bit for bit
+    # the Newton tolerance, not bit for bit (REALTIME_NEWTON: within 1e-5 deg of a 1e-10 solve)
     for a, b in zip(later, later_again):
-        assert np.degrees(np.abs(a["fick"] - b["fick"])).max() < 1e-6
+        assert np.degrees(np.abs(a["fick"] - b["fick"])).max() < 1e-5
 
 
 def test_envelope_warns_outside_what_training_saw(fe_run, rom_file):
