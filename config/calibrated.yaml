@@ -43,6 +43,15 @@ globe:
   # 7 % short and their static reach is 13.7 deg), but at primary gaze the horizontal pair can
   # then no longer balance at equal tension (LR 87.6 / MR 72.8 mN on the coarse mesh, outside the
   # +-5 % pretension target). docs/validation.md
+# the two oblique cables of the six-muscle models (coarse6, paper6; docs/obliques.md); the four-recti
+# models do not read this section. No measured oblique tension at primary gaze is in
+# reference_values.yaml: each oblique gets the recti's fraction of F_max, 80 mN of their mean 1.412 N
+# = 5.67 % (millard_muscle_params: SO 0.6031 N -> 34 mN, IO 0.5590 N -> 32 mN). The lumped models of
+# Robinson (1975) and Miller & Robinson (1984) also hold the obliques at primary gaze with less force
+# than the recti (not checked in the sources). The rest solve holds the pair's mean tension; their
+# difference is what sets torsion to zero (equilibrium.py).
+obliques:
+  pretension: {SO: 34 mN, IO: 32 mN}
 dynamics:
   mass_damping: 0 1/s
   rho_inf: 0.8

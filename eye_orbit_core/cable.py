@@ -52,15 +52,19 @@ class CableLaw:
                              f"{self.tendon_length}")
 
     @classmethod
-    def from_set(cls, set_name, max_force, **kwargs):
-        """The muscle law of a parameter set (config/<set_name>.yaml, Hill activation mapping) with
-        the cross-section that gives the maximal isometric force max_force (N)."""
+    def from_set(cls, parameter_set, max_force, **kwargs):
+        """The muscle law of a parameter set (a name or path, config/<name>.yaml, or a validated
+        config dict; Hill activation mapping) with the cross-section that gives the maximal
+        isometric force max_force (N)."""
         from . import config
         from .materials import hill_params
-        m = config.load(set_name)["muscle"]
+        cfg = parameter_set if isinstance(parameter_set, dict) else config.load(parameter_set)
+        m = cfg["muscle"]
         hill = hill_params(m)
         if hill is None:
-            raise ValueError(f"parameter set {set_name!r} has no Hill activation mapping: a cable needs F_max")
+            name = cfg.get("parameter_set", parameter_set) if isinstance(parameter_set, dict) else parameter_set
+            raise ValueError(f"parameter set {name!r} has activation_mapping {m['activation_mapping']!r}, "
+                             "not hill: a muscle cable needs the Hill active term (F_max)")
         if not max_force > 0:
             raise ValueError(f"max_force must be > 0 N, got {max_force}")
         sigma_max, gamma, lam_opt, v_max = hill
@@ -150,6 +154,7 @@ class MuscleCable:
             raise ValueError(f"cable {name!r}: origin must be a 3-D point and pulleys 3-D points, got "
                              f"shapes {origin.shape} and {pulleys.shape}")
         pts = [origin] + list(pulleys.reshape(-1, 3))
+        self.fixed_points = np.array(pts)  # origin, then the pulleys
         self.fixed_length = float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
         self.last_pulley = pts[-1]
         self.centre = np.asarray(centre, float)
@@ -231,6 +236,33 @@ class MuscleCable:
         K[3:, 3:] = Jq.T @ B_qq @ Jq + 0.5 * (np.outer(gq, X) + np.outer(X, gq)) - (gq @ X) * np.eye(3)
         K[3:, 3:] += 0.5 * hat(g[3:])
         return self.fixed_length + ell, g, K
+
+    def line_of_action(self, c, R):
+        """(point, direction): where the cable leaves the body (the tangent point on the sphere
+        when it wraps, else the insertion) and the unit direction from there to the last pulley,
+        spatial, for body centre displacement c and rotation R. The cable's net force on the
+        body is T direction along this line: the arc's pressure on a frictionless sphere points
+        through the centre, so the moment about the centre is (point - centre) x T direction."""
+        c, R = np.asarray(c, float), np.asarray(R, float)
+        x_c = self.centre + c
+        p = self.last_pulley - x_c
+        q = R @ self.offset
+        if not self.wraps(c, R):
+            e = p - q
+            return x_c + q, e / np.linalg.norm(e)
+        d, r = np.linalg.norm(p), self.radius
+        n = p / d
+        w = q - (q @ n) * n
+        w /= np.linalg.norm(w)
+        beta = math.acos(r / d)
+        point = x_c + r * (math.cos(beta) * n + math.sin(beta) * w)
+        e = self.last_pulley - point
+        return point, e / np.linalg.norm(e)
+
+    def describe(self):
+        """What defines the cable (points in m, its law's constants): for model hashes."""
+        return {"name": self.name, "fixed_points": self.fixed_points.tolist(), "centre": self.centre.tolist(),
+                "insertion_offset": self.offset.tolist(), "law": {k: float(v) for k, v in vars(self.law).items()}}
 
     def wraps(self, c, R):
         """Whether the last segment wraps over the sphere."""

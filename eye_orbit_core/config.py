@@ -61,6 +61,8 @@ SCHEMA = {
         "radius": Q("length", 0.005, 0.02),
         "retraction_stiffness": Q("stiffness", 0.0, 1e6),
     },
+    # the oblique cables of the six-muscle models (obliques.py); four-recti models ignore it
+    "obliques": {"pretension": ("per_muscle", Q("force", 0.0, 2.0))},
     "dynamics": {
         "mass_damping": Q("rate", 0.0, 1e4),
         "rho_inf": Q("dimensionless", 0.0, 1.0),
@@ -70,7 +72,8 @@ SCHEMA = {
 
 OPTIONAL = {("muscle", "max_active_stress"), ("muscle", "force_length_width"), ("muscle", "optimal_stretch"),
             ("muscle", "max_shortening_rate"),
-            ("description",), ("globe", "retraction_stiffness")}
+            ("description",), ("globe", "retraction_stiffness"), ("obliques",)}
+OBLIQUE_NAMES = ("SO", "IO")
 HILL_KEYS = ("max_active_stress", "force_length_width", "optimal_stretch")  # max_shortening_rate optional
 
 
@@ -136,6 +139,10 @@ def validate(data, where="<config>"):
         extra = [k for k in HILL_KEYS[1:] + ("max_shortening_rate",) if k in m]
         if extra:
             raise ConfigError(f"{where}: muscle.{', muscle.'.join(extra)} only apply with activation_mapping hill")
+    if "obliques" in cfg:
+        names = set(cfg["obliques"]["pretension"])
+        if names != set(OBLIQUE_NAMES):
+            raise ConfigError(f"{where}: obliques.pretension must give SO and IO, got {', '.join(sorted(names))}")
     return cfg
 
 

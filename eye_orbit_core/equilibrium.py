@@ -2,11 +2,17 @@
 
 The pretension is established physically: the resting activations of the muscles are found so
 that, in static equilibrium with the globe free, each muscle transmits its target tension
-to the globe and the line of sight is primary (yaw and pitch zero). That is 4 unknowns
-(activations) for 4 tensions + 2 angles; it is solved as a weighted least-squares problem
-(tension to 1 % of its target, angles to 0.01 deg) by Levenberg-Marquardt with finite-difference
-Jacobians, each evaluation a static solve warm-started from the last equilibrium. Torsion (roll)
-is reported but not controlled: the four recti cannot set it independently (the obliques do).
+to the globe and the line of sight is primary (yaw and pitch zero). Four recti: 4 unknowns
+(activations) for 4 tensions + 2 angles; torsion (roll) is reported but not controlled, the
+four recti cannot set it independently. With the obliques (six-muscle models): 6 unknowns for
+4 rectus tensions + the oblique pair's mean tension (the mean of their two targets) + 3 angles
+(torsion zero too). The obliques are the torsion pair (SO intorts, IO extorts), so their
+difference is left to the torsion target rather than to two separate tension targets: with
+both tensions and torsion prescribed the problem would have one target too many for the pair
+(no measured oblique tension at primary gaze is exact enough to overrule Listing's primary
+position). It is solved as a weighted least-squares problem (tension to 1 % of its target,
+angles to 0.01 deg) by Levenberg-Marquardt with finite-difference Jacobians, each evaluation a
+static solve warm-started from the last equilibrium.
 
 The targets are an argument (default: the parameter set's pretensions) and the activations
 of each static solve are a schedule given to that solve (EyeModel.driven_by): solving leaves
@@ -28,19 +34,24 @@ GAZE_WEIGHT_DEG = 0.01
 
 
 def _targets(model, pretension):
-    """{muscle: N}: the given targets, or the parameter set's; every muscle must have one."""
-    pre = model.cfg["muscle"]["pretension"] if pretension is None else pretension
+    """{muscle: N}: the given targets, or the model's (parameter set); every muscle must have one."""
+    pre = model.pretension if pretension is None else pretension
     if set(pre) != set(model.muscles):
         raise ValueError(f"pretension targets are given for {sorted(pre)} but the model has muscles {model.muscles}")
     return {m: float(pre[m]) for m in model.muscles}
 
 
 def initial_activations(model, pretension=None):
-    """Activations that give each muscle its pretension in the uniaxial state at lambda = 1."""
+    """Activations that give each muscle its pretension in the uniaxial state at lambda = 1 (a
+    cable: at its rest length, where only the active term pulls)."""
     cfg = model.cfg["muscle"]
     pre = _targets(model, pretension)
     out = {}
     for m in model.muscles:
+        if m in model.cables:
+            law = model.cables[m].law
+            out[m] = min(pre[m] / law.tension(law.tendon_length + law.fibre_length, 0.0, 1.0)[0], 1.0)
+            continue
         area = model.muscle_area(m)
         target = pre[m] / area
         mat = model.muscle_materials[m]
@@ -104,9 +115,13 @@ class RestSolver:
     def residual(self, x):
         s = self.equilibrium(x)
         T = self.tensions(s)
-        pre = self.pretension
-        rt = [(T[k] - pre[k]) / (TENSION_WEIGHT * pre[k]) for k in self.model.muscles]
-        rg = list(self.model.gaze_deg(s)[:2] / GAZE_WEIGHT_DEG)
+        pre, cables = self.pretension, self.model.cables
+        rt = [(T[k] - pre[k]) / (TENSION_WEIGHT * pre[k]) for k in self.model.muscles if k not in cables]
+        if cables:  # the pair's mean tension; their difference is set by the torsion target
+            mean_t = np.mean([pre[k] for k in cables])
+            rt.append((np.mean([T[k] for k in cables]) - mean_t) / (TENSION_WEIGHT * mean_t))
+        angles = 3 if cables else 2
+        rg = list(self.model.gaze_deg(s)[:angles] / GAZE_WEIGHT_DEG)
         return np.array(rt + rg)
 
 

@@ -1,6 +1,6 @@
 """The oblique muscles (SO, IO) as muscle cables on the globe: their anatomy and how a model adds
-them. Not wired into EyeModel yet (docs/obliques.md): add_oblique_cables works on any Problem
-with a globe body.
+them. EyeModel(..., obliques=True) (the six-muscle presets coarse6, paper6) builds them with
+oblique_cables; add_oblique_cables works on any Problem with a globe body (docs/obliques.md).
 
 Coordinates: right eye, frame x anterior, y superior, z lateral, metres, mapped to the orbit frame
 of either eye by anatomy.to_orbit exactly like the recti's (the right eye is the mirror image).
@@ -29,7 +29,8 @@ def oblique_cables(eye="left", globe_radius=0.012, centre=(0.0, 0.0, 0.0), param
     """{name: MuscleCable} of the obliques in the orbit frame of `eye`: the calibrated muscle law
     with the muscle's F_max, a rigid tendon of its tendon slack length, rest length = the path
     length at primary gaze, insertion projected onto the globe (as anatomy.MusclePath does).
-    activation: {name: number or function of time} (default 0)."""
+    parameter_set: a set name or path, or a validated config dict; activation: {name: number or
+    function of time} (default 0)."""
     centre = np.asarray(centre, float)
     activation = activation or {}
     out = {}

@@ -28,7 +28,13 @@ from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, Sta
 from .model import EyeModel
 from .rigid import log_so3, quaternion
 
-__all__ = ["Simulation", "StepReport", "ConvergenceError", "model_spec", "cache_dir", "model_hash", "load_mesh"]
+__all__ = ["Simulation", "StepReport", "ConvergenceError", "model_spec", "cache_dir", "model_hash", "load_mesh",
+           "PRESETS", "build_model"]
+
+# Model presets: a shipped mesh, with or without the oblique cables (docs/obliques.md). The
+# four-recti presets are the meshes themselves (their model hash is that of the mesh alone).
+PRESETS = {"coarse": {"mesh": "coarse", "obliques": False}, "paper": {"mesh": "paper", "obliques": False},
+           "coarse6": {"mesh": "coarse", "obliques": True}, "paper6": {"mesh": "paper", "obliques": True}}
 
 
 def cache_dir():
@@ -37,21 +43,29 @@ def cache_dir():
 
 
 def model_spec(model):
-    """A model name ('coarse', 'paper') or a model YAML path -> dict(name, mesh, dt or None).
+    """A model name (a preset: 'coarse', 'paper', 'coarse6', 'paper6') or a model YAML path ->
+    dict(name, mesh, obliques, dt or None).
 
-    A model YAML holds `mesh:` (a preset or an .npz path, relative to the YAML) and optionally
-    `dt:` (a quantity such as '0.5 ms') overriding the parameter set's time step."""
-    if model in mesh_io.SHIPPED:
-        return {"name": model, "mesh": model, "dt": None}
+    A model YAML holds `mesh:` (a mesh preset or an .npz path, relative to the YAML) and optionally
+    `obliques:` (true: add the SO and IO cables) and `dt:` (a quantity such as '0.5 ms')
+    overriding the parameter set's time step."""
+    if model in PRESETS:
+        return {"name": model, **PRESETS[model], "dt": None}
     path = Path(model)
     if not path.is_file():
-        raise ValueError(f"model {model!r} is neither a preset ({', '.join(sorted(mesh_io.SHIPPED))}) nor a model YAML file")
+        raise ValueError(f"model {model!r} is neither a preset ({', '.join(PRESETS)}) nor a model YAML file")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         raise ValueError(f"model file {path}: not valid YAML ({e})") from None
     if not isinstance(data, dict) or "mesh" not in data:
         raise ValueError(f"model file {path}: needs a `mesh:` entry (a preset or an .npz path)")
+    unknown = set(data) - {"mesh", "dt", "obliques"}
+    if unknown:
+        raise ValueError(f"model file {path}: unknown key(s) {', '.join(sorted(unknown))}; allowed: mesh, obliques, dt")
+    obliques = data.get("obliques", False)
+    if not isinstance(obliques, bool):
+        raise ValueError(f"model file {path}: obliques must be true or false, got {obliques!r}")
     mesh = str(data["mesh"])
     if mesh not in mesh_io.SHIPPED:
         mesh = str((path.parent / mesh).resolve())
@@ -65,7 +79,7 @@ def model_spec(model):
             raise ValueError(f"model file {path}: dt: {e}") from None
         if not 1e-5 <= dt <= 1e-2:
             raise ValueError(f"model file {path}: dt {dt} s is outside [1e-5, 1e-2] s")
-    return {"name": str(model), "mesh": mesh, "dt": dt}
+    return {"name": str(model), "mesh": mesh, "obliques": obliques, "dt": dt}
 
 
 def load_mesh(mesh, eye):
@@ -76,13 +90,26 @@ def load_mesh(mesh, eye):
     return mesh_io.mirror(m) if eye == "right" else m
 
 
-def model_hash(mesh, cfg, eye):
-    """What a cached rest or a reduced model is valid for: the mesh, the parameters and the eye."""
+def build_model(model, parameter_set, eye="left"):
+    """(spec, mesh, EyeModel) of a model name or YAML (model_spec) and a parameter set (a name,
+    a path or a validated config dict), for one eye."""
+    spec = model_spec(model)
+    mesh = load_mesh(spec["mesh"], eye)
+    return spec, mesh, EyeModel(mesh, parameter_set, obliques=spec["obliques"])
+
+
+def model_hash(mesh, cfg, eye, cables=None):
+    """What a cached rest or a reduced model is valid for: the mesh, the parameters, the eye and
+    the cables (EyeModel.cable_spec()). A model without cables does not read the parameter set's
+    `obliques` section, so it is left out of its hash (the four-recti hashes predate it)."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.nodes).tobytes())
     h.update(np.ascontiguousarray(mesh.tets).tobytes())
-    h.update(json.dumps(cfg, sort_keys=True, default=str).encode())
+    used = cfg if cables else {k: v for k, v in cfg.items() if k != "obliques"}
+    h.update(json.dumps(used, sort_keys=True, default=str).encode())
     h.update(eye.encode())
+    if cables:
+        h.update(json.dumps(cables, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
@@ -149,14 +176,14 @@ class Simulation:
             self.cfg = config_mod.load(parameter_set)
         self.eye = eye
         mesh = load_mesh(spec["mesh"], eye)
-        self.model = EyeModel(mesh, self.cfg)
+        self.model = EyeModel(mesh, self.cfg, obliques=spec["obliques"])
         self.muscles = list(self.model.muscles)
         self.dt = float(dt if dt is not None else spec["dt"] if spec["dt"] is not None
                         else self.cfg["dynamics"]["dt"])
         if not 1e-5 <= self.dt <= 1e-2:
             raise ValueError(f"dt {self.dt} s is outside [1e-5, 1e-2] s")
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
-        self.model_hash = model_hash(mesh, self.cfg, eye)
+        self.model_hash = model_hash(mesh, self.cfg, eye, self.model.cable_spec())
         self.backend = backend
         if backend == "rom":
             from .reduced.plant import ReducedEye, shipped_path
