@@ -7,6 +7,10 @@ import sys
 import numpy as np
 
 
+# the model presets (simulation.PRESETS, not imported here: the command line starts without numba)
+MODELS = ["coarse", "paper", "coarse6", "paper6"]
+
+
 def _range(text):
     """'a:b:step' -> values from a to b inclusive."""
     try:
@@ -275,7 +279,8 @@ def build_parser():
     ex.add_argument("--amplitudes", type=_amplitudes, default=None,
                     help="main-sequence amplitudes, deg, comma-separated (default 5,10,14,20,30)")
     ex.add_argument("--dt", type=float, default=None, help="time step, ms (default: the parameter set's)")
-    ex.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
+    ex.add_argument("--model", default="coarse", choices=MODELS,
+                    help="model preset: a mesh, with the oblique cables for coarse6 / paper6")
     ex.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
     ex.add_argument("--out", required=True, help="output directory")
     ex.add_argument("--profile", default=None,

@@ -4,13 +4,13 @@ The pretension is established physically: the resting activations of the muscles
 that, in static equilibrium with the globe free, each muscle transmits its target tension
 to the globe and the line of sight is primary (yaw and pitch zero). Four recti: 4 unknowns
 (activations) for 4 tensions + 2 angles; torsion (roll) is reported but not controlled, the
-four recti cannot set it independently. With the obliques (six-muscle models): 6 unknowns for
-4 rectus tensions + the oblique pair's mean tension (the mean of their two targets) + 3 angles
-(torsion zero too). The obliques are the torsion pair (SO intorts, IO extorts), so their
-difference is left to the torsion target rather than to two separate tension targets: with
-both tensions and torsion prescribed the problem would have one target too many for the pair
-(no measured oblique tension at primary gaze is exact enough to overrule Listing's primary
-position). It is solved as a weighted least-squares problem (tension to 1 % of its target,
+four recti cannot set it independently. With the obliques (six-muscle models) the problem is
+posed per antagonist pair (LR/MR, SR/IR, SO/IO): each pair's mean tension meets the mean of
+its two targets, and the three gaze angles are zero (torsion too), 6 equations for 6 unknowns.
+Within a pair the difference of the tensions is what turns the eye (LR/MR yaw, SR/IR pitch,
+SO/IO torsion), so it is left to the angle targets: the obliques both abduct, and holding
+primary gaze against them needs the MR above the LR (docs/obliques.md), which individual
+80 mN targets would forbid. It is solved as a weighted least-squares problem (tension to 1 % of its target,
 angles to 0.01 deg) by Levenberg-Marquardt with finite-difference Jacobians, each evaluation a
 static solve warm-started from the last equilibrium.
 
@@ -27,10 +27,11 @@ from scipy.optimize import least_squares
 from .integrators import NewtonSettings, StaticSolver
 from .model import activation_to_wa
 
-__all__ = ["TENSION_WEIGHT", "GAZE_WEIGHT_DEG", "initial_activations", "ramp", "RestSolver", "Rest", "solve"]
+__all__ = ["TENSION_WEIGHT", "GAZE_WEIGHT_DEG", "PAIRS", "initial_activations", "ramp", "RestSolver", "Rest", "solve", "hold"]
 
 TENSION_WEIGHT = 0.01  # fraction of the target
 GAZE_WEIGHT_DEG = 0.01
+PAIRS = (("LR", "MR"), ("SR", "IR"), ("SO", "IO"))  # the antagonist pairs of the six-muscle rest
 
 
 def _targets(model, pretension):
@@ -81,11 +82,22 @@ class RestSolver:
     the first solve walks from (default: the model's held activations and its reference state);
     progress(k) after each static solve (how many there will be is not known)."""
 
-    def __init__(self, model, pretension=None, progress=None, steps=4, start=None):
+    def __init__(self, model, pretension=None, progress=None, steps=4, start=None, gaze_deg=None, held=None):
+        """gaze_deg: the Fick angles (yaw, pitch, roll; deg) to hold (default primary) and held:
+        {muscle: activation} kept fixed (not solved), both for the six-muscle static holds
+        (hold()); a four-recti model supports neither."""
         self.model = model
         self.pretension = _targets(model, pretension)
         self.progress = progress
         self.steps = steps
+        self.gaze_target = np.zeros(3) if gaze_deg is None else np.asarray(gaze_deg, float).reshape(3)
+        self.held = {k: float(v) for k, v in (held or {}).items()}
+        if (self.held or np.any(self.gaze_target)) and not model.cables:
+            raise ValueError("gaze targets and held activations need a six-muscle model (the obliques)")
+        unknown = set(self.held) - set(model.muscles)
+        if unknown:
+            raise KeyError(f"held activations for unknown muscles {sorted(unknown)}; muscles are {model.muscles}")
+        self.unknowns = [k for k in model.muscles if k not in self.held]  # the order of x
         self.solver = StaticSolver(model.problem, NewtonSettings(max_iterations=40))
         acts, state = start if start is not None else (model.activation, model.problem.initial_state(t=0.0))
         self.activations = {m: float(acts[m]) for m in model.muscles}  # those of `state`
@@ -93,10 +105,12 @@ class RestSolver:
         self.evaluations = 0
 
     def equilibrium(self, activations):
-        """Static equilibrium with the given activations (in model.muscles order), walked from
-        the last one along a linear ramp of the activations."""
+        """Static equilibrium with the given activations (of `unknowns`, in that order; the held
+        ones added), walked from the last one along a linear ramp of the activations."""
         m = self.model
-        target = dict(zip(m.muscles, activations))
+        target = dict(self.held)
+        target.update(zip(self.unknowns, activations))
+        target = {k: target[k] for k in m.muscles}
         s = self.state.copy()
         s.t = 0.0
         with m.driven_by(ramp(self.activations, target)):
@@ -115,13 +129,19 @@ class RestSolver:
     def residual(self, x):
         s = self.equilibrium(x)
         T = self.tensions(s)
-        pre, cables = self.pretension, self.model.cables
-        rt = [(T[k] - pre[k]) / (TENSION_WEIGHT * pre[k]) for k in self.model.muscles if k not in cables]
-        if cables:  # the pair's mean tension; their difference is set by the torsion target
-            mean_t = np.mean([pre[k] for k in cables])
-            rt.append((np.mean([T[k] for k in cables]) - mean_t) / (TENSION_WEIGHT * mean_t))
-        angles = 3 if cables else 2
-        rg = list(self.model.gaze_deg(s)[:angles] / GAZE_WEIGHT_DEG)
+        pre = self.pretension
+        if self.model.cables:  # per antagonist pair: the mean tension; the differences set the angles
+            rt = []
+            for pair in PAIRS:
+                if set(pair) & set(self.held):
+                    continue
+                target = np.mean([pre[k] for k in pair])
+                rt.append((np.mean([T[k] for k in pair]) - target) / (TENSION_WEIGHT * target))
+            angles = 3 if not {"SO", "IO"} & set(self.held) else 2  # held obliques leave torsion free
+            err = (self.model.gaze_deg(s) - self.gaze_target)[:angles]
+            return np.array(rt + list(err / GAZE_WEIGHT_DEG))
+        rt = [(T[k] - pre[k]) / (TENSION_WEIGHT * pre[k]) for k in self.model.muscles]
+        rg = list(self.model.gaze_deg(s)[:2] / GAZE_WEIGHT_DEG)
         return np.array(rt + rg)
 
 
@@ -146,3 +166,17 @@ def solve(model, pretension=None, progress=None):
     state = rs.equilibrium(sol.x)
     return Rest({k: float(v) for k, v in zip(model.muscles, sol.x)}, state, dict(rs.pretension), rs.evaluations,
                 time.perf_counter() - t0)
+
+
+def hold(model, gaze_deg, start, held=None, pretension=None, progress=None):
+    """A static hold of a six-muscle model at the Fick angles gaze_deg (yaw, pitch, roll; deg),
+    posed as the rest: each solved antagonist pair's mean tension at its pretension target (the
+    co-contraction), the angles on target. held: {muscle: activation} kept fixed, e.g. the
+    obliques at rest (then torsion is free and only yaw and pitch are targets). start:
+    (activations, state) to walk from, e.g. the rest. Returns a Rest (its activations, all)."""
+    t0 = time.perf_counter()
+    rs = RestSolver(model, pretension, progress, start=start, gaze_deg=gaze_deg, held=held)
+    x = np.array([rs.activations[k] for k in rs.unknowns])
+    sol = least_squares(rs.residual, x, method="lm", diff_step=1e-3, xtol=1e-10, ftol=1e-10, max_nfev=80)
+    state = rs.equilibrium(sol.x)
+    return Rest(dict(rs.activations), state, dict(rs.pretension), rs.evaluations, time.perf_counter() - t0)

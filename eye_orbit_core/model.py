@@ -70,6 +70,10 @@ class EyeModel:
         self.eye = "left" if lat > 0 else "right"
         pre = dict(self.cfg["muscle"]["pretension"])
         if cable_names:
+            if self.cfg["muscle"]["activation_mapping"] != "hill":
+                raise ValueError(f"parameter set {self.cfg.get('parameter_set', '?')!r} has activation_mapping "
+                                 f"{self.cfg['muscle']['activation_mapping']!r}, not hill: the oblique cables "
+                                 "need the Hill active term (their F_max)")
             if "obliques" not in self.cfg:
                 raise ValueError(f"parameter set {self.cfg.get('parameter_set', '?')!r} has no `obliques` section "
                                  "(obliques.pretension: {SO: ..., IO: ...}): a six-muscle model needs it")

@@ -37,7 +37,7 @@ class Parameter:
 
 
 PARAMETERS = (
-    Parameter("model", "coarse", "preset name (coarse, paper) or path to a model YAML"),
+    Parameter("model", "coarse", "preset name (coarse, paper; coarse6, paper6 with the obliques) or path to a model YAML"),
     Parameter("parameter_set", "calibrated", "calibrated, seed, or a parameter YAML path"),
     Parameter("backend", "rom", "rom (the hyper-reduced model trained from the FE model: real time) or fe "
                                 "(the full FE model)", choices=("rom", "fe")),

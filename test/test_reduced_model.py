@@ -292,22 +292,6 @@ def test_dense_solver_factors_definite_shifts_or_falls_back_on_indefinite(rng):
     assert np.allclose((indefinite + s_used * np.diag(np.abs(np.diag(indefinite)))) @ x, b)
 
 
-def test_body_elements_are_refused_not_ignored():
-    """The reduced body loads do not include Problem.add_body_element yet: refuse, never drop."""
-    class Pull:  # stands in for a cable.MuscleCable: the check must not depend on what it is
-        name, centre = "pull", np.array([0.005, 0.005, 0.01])
-
-    mesh = box(0.01, 0.01, 0.01, 1, 1, 1)
-    problem = Problem(mesh, {"all": neo_hooke_from_E_nu(1e3, 0.3, density=1000.0)})
-    problem.fix(mesh.node_sets["zmin"])
-    problem.add_rigid_body(RigidBody("plate", mesh.node_sets["zmax"], 1e-3, 1e-8, [0.005, 0.005, 0.01]))
-    problem.add_body_element("plate", Pull())
-    problem.finalize()
-    V = np.linalg.qr(np.random.default_rng(1).standard_normal((problem.n_free, 2)))[0]
-    with pytest.raises(NotImplementedError, match="body elements"):
-        ReducedProblem(problem, V, np.zeros((mesh.nodes.shape[0], 3)))
-
-
 def test_tangent_without_volume_hessians_drops_only_the_pressure_term(rng):
     """volume_hessian=False leaves the residual as it is and drops sum_g U'(J_g) grad^2(V_g J_g)
     from the tangent. Checked along a random tissue direction d: d^T (K_exact - K_lean) d equals

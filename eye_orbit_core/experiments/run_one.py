@@ -121,13 +121,11 @@ def _dt(opts):
 
 def run_static(opts):
     """rest and forced-duction: JSON, XDMF series, and the forced-duction plot."""
-    from .. import mesh_io
     from ..config import ConfigError
     from ..export import SeriesWriter
-    from ..model import EyeModel
+    from ..simulation import build_model
     try:
-        mesh = mesh_io.load(opts.model)
-        model = EyeModel(mesh, opts.parameter_set)
+        _, mesh, model = build_model(opts.model, opts.parameter_set)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise ExperimentError(f"eye-orbit experiment: {e}")
     os.makedirs(opts.out, exist_ok=True)

@@ -125,10 +125,6 @@ class ReducedProblem:
         Newton converges as fast (docs/rom.md, "Online cost"), on the strongly loaded test
         block it does not. The residual is exact either way. Can be changed on an instance."""
         self.problem = problem.finalize()
-        if problem._body_elements:
-            # the body loads below are a copy of Problem's, made before body elements existed
-            raise NotImplementedError("the reduced problem does not yet take body elements "
-                                      "(Problem.add_body_element, e.g. oblique cables)")
         V = np.ascontiguousarray(V, dtype=float)
         if V.ndim != 2 or V.shape[0] != problem.n_free:
             raise ValueError(f"basis must be (n_free={problem.n_free}, r), got {V.shape}")
@@ -332,6 +328,7 @@ class ReducedProblem:
         self._external(state, Rs, res, moments)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             self._body_terms(i, b, bs, state, moments[i], res, K, cM, cV, aM, dynamic, want_K)
+        energy += self._body_element_terms(state, res, K, cV, dynamic, want_K)
         return res, (0.5 * (K + K.T) if want_K else None), {"energy": energy, "node_forces": scale}
 
     def _external(self, state, Rs, res, moments):
@@ -391,6 +388,20 @@ class ReducedProblem:
         gX = Rt @ moment
         G += 0.5 * (gX + gX.T) - np.trace(gX) * np.eye(3)
         Kb[3:, 3:] += G
+
+    def _body_element_terms(self, state, res, K, cV, dynamic, want_K):
+        """Body elements (Problem.add_body_element, e.g. the oblique cables) act on a body's 6 DOFs
+        only, which the reduced problem keeps exact: Problem._element_terms in reduced body
+        indices (K is symmetrized with the rest at the end of evaluate). Returns their energy."""
+        energy = 0.0
+        for i, element in self.problem._body_elements:
+            d, bs = self.body_dof0[i], state.bodies[i]
+            load = element.load(state.t, bs.c, bs.R, state.v[d:d + 6] if dynamic else None, want_K)
+            res[d:d + 6] += load.force
+            if want_K:
+                K[d:d + 6, d:d + 6] += load.stiffness + (cV * load.damping if dynamic else 0.0)
+            energy += load.energy
+        return energy
 
     # ------------------------------------------------------------------ energy
     def kinetic_energy(self, state):
