@@ -259,6 +259,22 @@ class MuscleCable:
         e = self.last_pulley - point
         return point, e / np.linalg.norm(e)
 
+    def path_points(self, c, R, arc_points=8):
+        """(k, 3) spatial points along the path (origin, pulleys, where it leaves the sphere, the
+        arc over it, the insertion): the cable's centre line for display."""
+        c, R = np.asarray(c, float), np.asarray(R, float)
+        x_c = self.centre + c
+        ins = x_c + R @ self.offset
+        start, _ = self.line_of_action(c, R)
+        if not self.wraps(c, R):
+            return np.vstack([self.fixed_points, ins])
+        a, b = (start - x_c) / self.radius, (ins - x_c) / self.radius
+        phi = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+        w = b - (a @ b) * a
+        w /= np.linalg.norm(w)
+        arc = [x_c + self.radius * (math.cos(t) * a + math.sin(t) * w) for t in np.linspace(0.0, phi, arc_points)]
+        return np.vstack([self.fixed_points, arc])
+
     def describe(self):
         """What defines the cable (points in m, its law's constants): for model hashes."""
         return {"name": self.name, "fixed_points": self.fixed_points.tolist(), "centre": self.centre.tolist(),

@@ -12,7 +12,8 @@ SO/IO torsion), so it is left to the angle targets: the obliques both abduct, an
 primary gaze against them needs the MR above the LR (docs/obliques.md), which individual
 80 mN targets would forbid. It is solved as a weighted least-squares problem (tension to 1 % of its target,
 angles to 0.01 deg) by Levenberg-Marquardt with finite-difference Jacobians, each evaluation a
-static solve warm-started from the last equilibrium.
+static solve warm-started from the last equilibrium. The six-muscle problem is square and is
+solved as a root (square_solve: Newton with Broyden updates of a finite-difference Jacobian).
 
 The targets are an argument (default: the parameter set's pretensions) and the activations
 of each static solve are a schedule given to that solve (EyeModel.driven_by): solving leaves
@@ -27,7 +28,7 @@ from scipy.optimize import least_squares
 from .integrators import NewtonSettings, StaticSolver
 from .model import activation_to_wa
 
-__all__ = ["TENSION_WEIGHT", "GAZE_WEIGHT_DEG", "PAIRS", "initial_activations", "ramp", "RestSolver", "Rest", "solve", "hold"]
+__all__ = ["TENSION_WEIGHT", "GAZE_WEIGHT_DEG", "PAIRS", "initial_activations", "ramp", "RestSolver", "Rest", "solve", "hold", "square_solve"]
 
 TENSION_WEIGHT = 0.01  # fraction of the target
 GAZE_WEIGHT_DEG = 0.01
@@ -155,13 +156,68 @@ class Rest:
     wall_time_s: float
 
 
+SQUARE_TOL = 1e-3  # weighted residual units: tensions to 1e-5 of their target, angles to 1e-5 deg
+
+
+def square_solve(fun, x0, tol=SQUARE_TOL, max_evaluations=60, rel_step=1e-3):
+    """Root of a square system fun(x) = 0 (the six-muscle rest and holds: one equation per
+    unknown), each evaluation a static solve: Newton on a finite-difference Jacobian updated by
+    Broyden's rank-one rule, with step halving when |fun| does not fall and a fresh Jacobian
+    when Broyden's stalls. Far fewer static solves than Levenberg-Marquardt, which rebuilds the
+    Jacobian every iteration. Returns x with max |fun(x)| <= tol, else raises RuntimeError."""
+    x = np.asarray(x0, float).copy()
+    r = fun(x)
+    evaluations = [1]
+
+    def jacobian(x, r):
+        J = np.empty((len(r), len(x)))
+        for j in range(len(x)):
+            h = rel_step * max(abs(x[j]), 1e-2)
+            e = x.copy()
+            e[j] += h
+            J[:, j] = (fun(e) - r) / h
+        evaluations[0] += len(x)
+        return J
+
+    J = jacobian(x, r)
+    fresh = True
+    while np.abs(r).max() > tol:
+        if evaluations[0] >= max_evaluations:
+            raise RuntimeError(f"no root within {max_evaluations} static solves (max |residual| "
+                               f"{np.abs(r).max():.3g}, tolerance {tol:g})")
+        dx = np.linalg.solve(J, -r)
+        step = 1.0
+        while True:
+            x_new = x + step * dx
+            r_new = fun(x_new)
+            evaluations[0] += 1
+            if np.linalg.norm(r_new) < np.linalg.norm(r) or step < 0.1:
+                break
+            step *= 0.5
+        if np.linalg.norm(r_new) >= np.linalg.norm(r):  # no descent along Broyden's direction
+            if fresh:
+                raise RuntimeError(f"no descent from max |residual| {np.abs(r).max():.3g} even on a fresh Jacobian")
+            J, fresh = jacobian(x, r), True
+            continue
+        s_ = x_new - x
+        J += np.outer(r_new - r - J @ s_, s_) / (s_ @ s_)
+        x, r, fresh = x_new, r_new, False
+    return x
+
+
 def solve(model, pretension=None, progress=None):
     """The resting equilibrium for `pretension` ({muscle: N}; default: the parameter set's),
-    by Levenberg-Marquardt from the uniaxial guess; progress(k) after each static solve."""
+    from the uniaxial guess: Levenberg-Marquardt (four recti, more targets than unknowns) or
+    square_solve (six muscles, square); progress(k) after each static solve."""
     t0 = time.perf_counter()
     rs = RestSolver(model, pretension, progress)
     x0 = initial_activations(model, rs.pretension)
     x = np.array([x0[k] for k in model.muscles])
+    if model.cables:
+        xs = square_solve(rs.residual, x)
+        state = rs.equilibrium(xs) if not np.array_equal(xs, [rs.activations[k] for k in model.muscles]) \
+            else rs.state
+        return Rest(dict(rs.activations), state, dict(rs.pretension), rs.evaluations, time.perf_counter() - t0)
     sol = least_squares(rs.residual, x, method="lm", diff_step=1e-3, xtol=1e-10, ftol=1e-10, max_nfev=60)
     state = rs.equilibrium(sol.x)
     return Rest({k: float(v) for k, v in zip(model.muscles, sol.x)}, state, dict(rs.pretension), rs.evaluations,
@@ -176,7 +232,6 @@ def hold(model, gaze_deg, start, held=None, pretension=None, progress=None):
     (activations, state) to walk from, e.g. the rest. Returns a Rest (its activations, all)."""
     t0 = time.perf_counter()
     rs = RestSolver(model, pretension, progress, start=start, gaze_deg=gaze_deg, held=held)
-    x = np.array([rs.activations[k] for k in rs.unknowns])
-    sol = least_squares(rs.residual, x, method="lm", diff_step=1e-3, xtol=1e-10, ftol=1e-10, max_nfev=80)
-    state = rs.equilibrium(sol.x)
+    x = square_solve(rs.residual, np.array([rs.activations[k] for k in rs.unknowns]))
+    state = rs.equilibrium(x) if not np.array_equal(x, [rs.activations[k] for k in rs.unknowns]) else rs.state
     return Rest(dict(rs.activations), state, dict(rs.pretension), rs.evaluations, time.perf_counter() - t0)

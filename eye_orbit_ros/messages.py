@@ -80,7 +80,7 @@ class MusclePaths:
     def __init__(self, model):
         mesh = model.mesh
         self.bins = {}
-        for m in model.muscles:
+        for m in model.meshed_muscles:  # the oblique cables draw their own path
             nodes = np.unique(model._muscle_asm[m].tets)
             o = mesh.nodes[mesh.node_sets[f"{m}_origin"]].mean(axis=0)
             i = mesh.nodes[mesh.node_sets[f"{m}_insertion"]].mean(axis=0)
@@ -93,7 +93,10 @@ class MusclePaths:
     def points(self, model, state, origin):
         u, _, _ = model.problem.node_fields(state, dynamic=False)
         x = model.mesh.nodes + u - origin
-        return {m: [x[b].mean(axis=0) for b in bins] for m, bins in self.bins.items()}
+        out = {m: [x[b].mean(axis=0) for b in bins] for m, bins in self.bins.items()}
+        bs = state.bodies[0]
+        out.update({m: list(c.path_points(bs.c, bs.R) - origin) for m, c in model.cables.items()})
+        return {m: out[m] for m in model.muscles}
 
 
 class Markers:

@@ -167,24 +167,32 @@ def test_reduced_problem_with_a_body_element_is_the_fe_with_the_full_basis(rng):
 # ------------------------------------------------------------------ rest (slow)
 @pytest.mark.slow
 def test_six_muscle_coarse_rest_meets_pretensions_with_zero_torsion():
-    """The rest solve with the obliques: rectus tensions within 5 % of 80 mN (the four-recti
-    target, docs/model.md), the oblique pair's mean within 5 % of the mean of 34 and 32 mN, the
-    line of sight primary within 0.1 deg and torsion within 0.2 deg."""
+    """The rest solve with the obliques (equilibrium.py: per antagonist pair): each pair's mean
+    tension at the mean of its targets (80 / 80 / 33 mN) to 1 %, line of sight primary and
+    torsion zero to 0.01 deg (the brief asks |torsion| <= 0.2 deg). Within the pairs the
+    tensions differ as the angles need (LR < MR: the obliques abduct), each one still pulling."""
     from eye_orbit_core.simulation import Simulation
     sim = Simulation("coarse6", "calibrated")
     assert sim.muscles == SIX and list(sim.rest_activations) == SIX
     s = sim.rest_state
     T = sim.model.muscle_tensions(s)
-    for k in SIX[:4]:
-        assert abs(T[k] - 0.08) <= 0.05 * 0.08, (k, T[k])
-    assert abs(0.5 * (T["SO"] + T["IO"]) - 0.033) <= 0.05 * 0.033, T
-    assert min(T["SO"], T["IO"]) > 0.01, T
+    for pair, target in ((("LR", "MR"), 0.08), (("SR", "IR"), 0.08), (("SO", "IO"), 0.033)):
+        assert abs(0.5 * (T[pair[0]] + T[pair[1]]) - target) <= 0.01 * target, (pair, T)
+    assert all(t > 0.02 for t in T.values()), T
+    assert T["MR"] > T["LR"]
     yaw, pitch, roll = sim.model.gaze_deg(s)
-    assert abs(yaw) < 0.1 and abs(pitch) < 0.1 and abs(roll) <= 0.2, (yaw, pitch, roll)
+    assert abs(yaw) < 0.01 and abs(pitch) < 0.01 and abs(roll) < 0.01, (yaw, pitch, roll)
     d = sim.describe()
     assert d["muscles"] == SIX and len(d["rest_activations"]) == 6 and d["model"] == "coarse6"
     out = sim.outputs()
     assert list(out["muscle_tension"]) == SIX and list(out["muscle_length"]) == SIX
+    assert out["muscle_tension"]["SO"] == pytest.approx(T["SO"], rel=1e-9)
+
+
+def test_cli_model_choices_are_the_presets():
+    from eye_orbit_core import cli
+    from eye_orbit_core.simulation import PRESETS
+    assert cli.MODELS == list(PRESETS)
 
 
 # ------------------------------------------------------------------ node (ros, slow)
@@ -217,6 +225,8 @@ def test_node_with_six_muscles_takes_six_channels_and_rejects_four():
         assert ok, msg
         assert [sim.activations[m] for m in SIX] == cmd[:5] + [rest[5] + 0.02]
         assert node.runner.step()[0]
+        strips = [mk for mk in node._markers(sim.outputs(), sim.state, 0).markers if mk.ns == "muscle_paths"]
+        assert [mk.text for mk in strips] == SIX and len(strips[4].points) > 4  # SO: origin, trochlea, arc
     finally:
         if node is not None:
             node.shutdown()
