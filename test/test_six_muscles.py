@@ -50,7 +50,8 @@ def test_six_muscle_presets_are_the_meshes_plus_two_cables_deterministic():
     assert m.problem.n_dofs == m4.problem.n_dofs  # cables add no unknowns
     assert m.pretension == {"LR": 0.08, "MR": 0.08, "SR": 0.08, "IR": 0.08, "SO": 0.034, "IO": 0.032}
     h = model_hash(mesh, cfg, "left", m.cable_spec())
-    assert h == model_hash(build_model("coarse6", cfg)[1], cfg, "left", build_model("coarse6", cfg)[2].cable_spec())
+    _, mesh_again, again = build_model("coarse6", cfg)
+    assert h == model_hash(mesh_again, cfg, "left", again.cable_spec())
     assert h != model_hash(mesh4, cfg, "left")
     # what the hash covers: the cables' F_max and the obliques' pretension
     other = json.loads(json.dumps(cfg))
@@ -198,24 +199,33 @@ def test_cli_model_choices_are_the_presets():
 # ------------------------------------------------------------------ node (ros, slow)
 @pytest.mark.slow
 @pytest.mark.ros
-def test_node_with_six_muscles_takes_six_channels_and_rejects_four():
+def test_node_with_six_muscles_takes_six_channels_rejects_four_and_its_bag_replays(tmp_path):
+    """The node on coarse6 (FE): six channels named by the model, a four-value message rejected
+    while the node keeps running, six muscle paths in the markers; its bag lists six muscles,
+    replays to the logged gaze exactly and is analysed."""
     rclpy = pytest.importorskip("rclpy")
     from rclpy.context import Context
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64, Float64MultiArray
 
+    from eye_orbit_core import cli
     from eye_orbit_ros.eye_dynamics import EyeDynamics
+    from eye_orbit_ros.mcap_log import read_bag
     ctx = Context()
     rclpy.init(context=ctx, domain_id=97)
     node = None
+    bag = tmp_path / "six.mcap"
     try:
         node = EyeDynamics(autostart=False, context=ctx,
-                           parameter_overrides=[Parameter("model", value="coarse6"),
-                                                Parameter("backend", value="fe")])
+                           parameter_overrides=[Parameter("model", value="coarse6"), Parameter("backend", value="fe"),
+                                                Parameter("log.enabled", value=True),
+                                                Parameter("log.path", value=str(bag)),
+                                                Parameter("output_rate_hz", value=1000.0)])
         sim = node.sim
         assert list(node.get_parameter("muscle_names").value) == SIX == sim.muscles
         assert sorted(node.sub_one) == sorted(SIX)
         rest = [sim.rest_activations[m] for m in SIX]
+        node.runner.publish_current()
         node._on_activations(Float64MultiArray(data=rest[:4]))  # a four-muscle command
         assert node.runner.counters["rejected_length"] == 1
         cmd = [rest[0], rest[1], rest[2], rest[3], rest[4] + 0.05, rest[5]]
@@ -224,7 +234,8 @@ def test_node_with_six_muscles_takes_six_channels_and_rejects_four():
         ok, msg = node.runner.step()  # the node keeps running and applies the six-value command
         assert ok, msg
         assert [sim.activations[m] for m in SIX] == cmd[:5] + [rest[5] + 0.02]
-        assert node.runner.step()[0]
+        for _ in range(2):
+            assert node.runner.step()[0]
         strips = [mk for mk in node._markers(sim.outputs(), sim.state, 0).markers if mk.ns == "muscle_paths"]
         assert [mk.text for mk in strips] == SIX and len(strips[4].points) > 4  # SO: origin, trochlea, arc
     finally:
@@ -232,3 +243,11 @@ def test_node_with_six_muscles_takes_six_channels_and_rejects_four():
             node.shutdown()
             node.destroy_node()
         rclpy.shutdown(context=ctx)
+    meta = read_bag(bag).eye_orbit()
+    assert meta["model"] == "coarse6" and meta["muscles"] == SIX and len(meta["rest_activations"]) == 6
+    out = tmp_path / "replay.json"
+    assert cli.main(["replay", str(bag), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["steps"] == 3 and res["max_difference_rad"] == 0.0, res
+    assert cli.main(["analyze", str(bag), "--out", str(tmp_path / "analysis")]) == 0
+    assert (tmp_path / "analysis" / "summary.json").is_file()
