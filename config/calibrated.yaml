@@ -47,8 +47,8 @@ globe:
 # models do not read this section. No measured oblique tension at primary gaze is in
 # reference_values.yaml: each oblique gets the recti's fraction of F_max, 80 mN of their mean 1.412 N
 # = 5.67 % (millard_muscle_params: SO 0.6031 N -> 34 mN, IO 0.5590 N -> 32 mN). The lumped models of
-# Robinson (1975) and Miller & Robinson (1984) also hold the obliques at primary gaze with less force
-# than the recti (not checked in the sources). The rest solve holds the pair's mean tension; their
+# Robinson (1975, Invest Ophthalmol 14:801) and Miller & Robinson (1984, Comput Biomed Res 17:436)
+# also hold the obliques at primary gaze with less force than the recti (their tables not checked). The rest solve holds the pair's mean tension; their
 # difference is what sets torsion to zero (equilibrium.py).
 obliques:
   pretension: {SO: 34 mN, IO: 32 mN}

@@ -325,10 +325,10 @@ class ReducedProblem:
                 self.inertia.tangent(Rs, cM + aM * cV, K)
         energy += self._add_offset(state, res)
         scale = res.copy()
+        energy += self._body_element_terms(state, res, K, cV, dynamic, want_K)  # not in scale, as in Problem
         self._external(state, Rs, res, moments)
         for i, (b, bs) in enumerate(zip(self.bodies, state.bodies)):
             self._body_terms(i, b, bs, state, moments[i], res, K, cM, cV, aM, dynamic, want_K)
-        energy += self._body_element_terms(state, res, K, cV, dynamic, want_K)
         return res, (0.5 * (K + K.T) if want_K else None), {"energy": energy, "node_forces": scale}
 
     def _external(self, state, Rs, res, moments):
