@@ -10,10 +10,11 @@ its two targets, and the three gaze angles are zero (torsion too), 6 equations f
 Within a pair the difference of the tensions is what turns the eye (LR/MR yaw, SR/IR pitch,
 SO/IO torsion), so it is left to the angle targets: the obliques both abduct, and holding
 primary gaze against them needs the MR above the LR (docs/obliques.md), which individual
-80 mN targets would forbid. It is solved as a weighted least-squares problem (tension to 1 % of its target,
-angles to 0.01 deg) by Levenberg-Marquardt with finite-difference Jacobians, each evaluation a
-static solve warm-started from the last equilibrium. The six-muscle problem is square and is
-solved as a root (square_solve: Newton with Broyden updates of a finite-difference Jacobian).
+80 mN targets would forbid. The residual is weighted (tension to 1 % of its target, angles to
+0.01 deg); the four-recti problem is solved by Levenberg-Marquardt with finite-difference
+Jacobians, each evaluation a static solve warm-started from the last equilibrium; the square
+six-muscle problem as a root (square_solve: Newton with Broyden updates of a finite-difference
+Jacobian), in a quarter of the static solves.
 
 The targets are an argument (default: the parameter set's pretensions) and the activations
 of each static solve are a schedule given to that solve (EyeModel.driven_by): solving leaves
@@ -28,7 +29,8 @@ from scipy.optimize import least_squares
 from .integrators import NewtonSettings, StaticSolver
 from .model import activation_to_wa
 
-__all__ = ["TENSION_WEIGHT", "GAZE_WEIGHT_DEG", "PAIRS", "initial_activations", "ramp", "RestSolver", "Rest", "solve", "hold", "square_solve"]
+__all__ = ["TENSION_WEIGHT", "GAZE_WEIGHT_DEG", "PAIRS", "initial_activations", "ramp", "RestSolver", "Rest",
+           "solve", "hold", "square_solve"]
 
 TENSION_WEIGHT = 0.01  # fraction of the target
 GAZE_WEIGHT_DEG = 0.01
