@@ -26,3 +26,4 @@ dynamics:
   mass_damping: 0 1/s     # no damping in the paper
   rho_inf: 0.8            # our choice: generalized-alpha dissipation (the paper's integrator is unnamed)
   dt: 1 ms
+activation_dynamics: null   # the paper drives w_a directly (no excitation-to-activation dynamics)

@@ -10,6 +10,7 @@ from pathlib import Path
 import yaml
 
 from . import units
+from .activation import TAU_MAX, TAU_MIN
 
 # The parameter sets are package data, found the same way in every install (editable, pip, colcon
 # with or without --symlink-install). config/ at the repo root is the one place they are edited;
@@ -66,11 +67,18 @@ SCHEMA = {
         "rho_inf": Q("dimensionless", 0.0, 1.0),
         "dt": Q("time", 1e-6, 0.1, True),
     },
+    # time constants of the excitation -> activation filter (activation.py); absent or null: none.
+    # An input filter, not part of the FE model: the model hash leaves it out (simulation.model_hash)
+    "activation_dynamics": {
+        "tau_activation": Q("time", TAU_MIN, TAU_MAX),
+        "tau_deactivation": Q("time", TAU_MIN, TAU_MAX),
+    },
 }
 
 OPTIONAL = {("muscle", "max_active_stress"), ("muscle", "force_length_width"), ("muscle", "optimal_stretch"),
             ("muscle", "max_shortening_rate"),
-            ("description",), ("globe", "retraction_stiffness")}
+            ("description",), ("globe", "retraction_stiffness"), ("activation_dynamics",)}
+NULLABLE = {("activation_dynamics",)}  # optional mappings that may also be written `null` (= absent)
 HILL_KEYS = ("max_active_stress", "force_length_width", "optimal_stretch")  # max_shortening_rate optional
 
 
@@ -90,6 +98,8 @@ def _check(node, schema, path, where):
                 continue
             raise ConfigError(f"{where}: missing key {name!r}")
         value = node[key]
+        if value is None and kpath in NULLABLE:
+            continue
         if isinstance(sub, dict):
             out[key] = _check(value, sub, kpath, where)
         elif sub[0] == "string":

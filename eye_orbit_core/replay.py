@@ -86,8 +86,11 @@ def replay(path, tolerance=1e-9, progress=None, log=print, rom=None):
                        f"topics: {sorted(bag.topics)}")
     dt = float(md["dt"])
     rho = md.get("rho_inf")
+    # the excitation -> activation filter the node ran with (bags from before it was an option: none)
+    dyn = md.get("activation_dynamics")
     what = (f"model {md['model']!r}, parameter set {md['parameter_set']!r}, eye {md['eye']}, dt {dt:g} s"
-            + (f", rho_inf {rho:g}" if rho is not None else ""))
+            + (f", rho_inf {rho:g}" if rho is not None else "")
+            + (f", activation dynamics {dyn}" if dyn else ""))
     log(f"replay: {p.name}: rebuilding {what} (resting equilibrium from the cache, or ~30 s on coarse)")
     backend = md.get("backend", "fe")
     kw = {"backend": backend, "rom": _reduced_model(md, rom)} if backend == "rom" else {}
@@ -96,7 +99,7 @@ def replay(path, tolerance=1e-9, progress=None, log=print, rom=None):
     t0 = time.perf_counter()
     try:
         sim = Simulation(md["model"], md["parameter_set"], eye=md["eye"], dt=dt,
-                         rho_inf=None if rho is None else float(rho), **kw)
+                         rho_inf=None if rho is None else float(rho), activation_dynamics=dyn or None, **kw)
     except Exception as e:  # noqa: BLE001 - config/model errors carry their own message
         raise BagError(f"cannot rebuild {what} from the bag's metadata: {e}") from None
     build_s = time.perf_counter() - t0
@@ -153,7 +156,7 @@ def replay(path, tolerance=1e-9, progress=None, log=print, rom=None):
         "bag": str(p), "truncated": bag.truncated, "bag_message": bag.message,
         "model": md["model"], "parameter_set": md["parameter_set"], "eye": md["eye"], "dt": dt,
         "backend": backend, "rom": str(kw["rom"]) if kw else None,
-        "rho_inf": sim.rho_inf, "model_hash": sim.model_hash,
+        "rho_inf": sim.rho_inf, "model_hash": sim.model_hash, "activation_dynamics": dyn or None,
         "samples": int(len(diff)), "steps": n_steps, "simulated_s": n_steps * dt,
         "commands_applied": applied, "commands_after_last_gaze": len(commands) - ci,
         "max_difference_rad": float(diff[worst]), "worst_time_s": float(g_t[worst] * 1e-9),

@@ -10,6 +10,11 @@ The resting equilibrium (equilibrium.solve: a Levenberg-Marquardt search over ac
 the coarse mesh, minutes on the paper mesh) is cached on disk, keyed by a hash of the mesh,
 the parameter set and the eye; a cached rest is re-checked by one static solve. A reduced
 model carries the resting activations it was trained at and finds its own rest from them.
+
+Activation dynamics (activation.py) are an option of the running eye, not of the FE model: with
+them on, set_activations sets each muscle's neural drive (excitation) and the activation that
+drives the muscle law follows it by first-order dynamics within each step; without them (the
+default) the command is the activation itself. Neither the model hash nor the rest depends on it.
 """
 import hashlib
 import json
@@ -23,6 +28,7 @@ import yaml
 
 from . import config as config_mod
 from . import equilibrium, mesh_io, units
+from .activation import ActivationDynamics
 from .gaze import fick_angles, line_of_sight
 from .integrators import ConvergenceError, GeneralizedAlpha, NewtonSettings, StaticSolver
 from .model import EyeModel
@@ -77,11 +83,14 @@ def load_mesh(mesh, eye):
 
 
 def model_hash(mesh, cfg, eye):
-    """What a cached rest or a reduced model is valid for: the mesh, the parameters and the eye."""
+    """What a cached rest or a reduced model is valid for: the mesh, the parameters and the eye.
+    The activation dynamics' time constants are left out: they filter the input, the FE model
+    (and so its rest and a reduced model trained from it) is the same with or without them."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.nodes).tobytes())
     h.update(np.ascontiguousarray(mesh.tets).tobytes())
-    h.update(json.dumps(cfg, sort_keys=True, default=str).encode())
+    fe = {k: v for k, v in cfg.items() if k != "activation_dynamics"}
+    h.update(json.dumps(fe, sort_keys=True, default=str).encode())
     h.update(eye.encode())
     return h.hexdigest()[:16]
 
@@ -129,12 +138,18 @@ BACKENDS = ("fe", "rom")
 class Simulation:
     """One eye, stepped in time with generalized-alpha from its resting equilibrium, on the FE
     model (backend "fe") or on a reduced model trained from it (backend "rom"; rom: a
-    ReducedModel file, default the one shipped for the model, or a ReducedModel)."""
+    ReducedModel file, default the one shipped for the model, or a ReducedModel).
+
+    activation_dynamics: None or False (default): the command is the activation (direct input,
+    as the paper's w_a); True: the command is the neural drive, filtered with the parameter
+    set's `activation_dynamics` time constants; a mapping {tau_activation, tau_deactivation}
+    (s) or an ActivationDynamics: with those time constants."""
 
     MAX_TURN_PER_STEP = 0.2  # rad: 11 deg in one step, 11,000 deg/s at dt = 1 ms
 
     def __init__(self, model="coarse", parameter_set="calibrated", eye="left", dt=None, rho_inf=None,
-                 use_cache=True, progress=None, newton=None, max_cuts=4, backend="fe", rom=None):
+                 use_cache=True, progress=None, newton=None, max_cuts=4, backend="fe", rom=None,
+                 activation_dynamics=None):
         if eye not in ("left", "right"):
             raise ValueError(f"eye must be 'left' or 'right', got {eye!r}")
         if backend not in BACKENDS:
@@ -157,6 +172,7 @@ class Simulation:
             raise ValueError(f"dt {self.dt} s is outside [1e-5, 1e-2] s")
         self.rho_inf = float(self.cfg["dynamics"]["rho_inf"] if rho_inf is None else rho_inf)
         self.model_hash = model_hash(mesh, self.cfg, eye)
+        self.activation_dynamics = self._activation_dynamics(activation_dynamics)
         self.backend = backend
         if backend == "rom":
             from .reduced.plant import ReducedEye, shipped_path
@@ -187,6 +203,23 @@ class Simulation:
         self.reset()
 
     # ------------------------------------------------------------------ set-up
+    def _activation_dynamics(self, option):
+        """The Simulation's activation_dynamics argument -> an ActivationDynamics or None (off)."""
+        if option is None or option is False:
+            return None
+        if option is True:
+            entry = self.cfg.get("activation_dynamics")
+            if entry is None:
+                raise ValueError(f"activation_dynamics is on but parameter set {self.parameter_set!r} has no "
+                                 "activation_dynamics time constants (it drives the activation directly)")
+            return ActivationDynamics.from_mapping(entry)
+        if isinstance(option, ActivationDynamics):
+            return option
+        if isinstance(option, dict):
+            return ActivationDynamics.from_mapping(option)
+        raise ValueError(f"activation_dynamics must be None, False, True, a mapping of tau_activation and "
+                         f"tau_deactivation (s) or an ActivationDynamics; got {option!r}")
+
     def _resting(self, use_cache, progress):
         path = cache_dir() / f"rest-{self.model_hash}.npz"
         m = self.model
@@ -228,6 +261,8 @@ class Simulation:
         self.state.vdot[:] = 0.0
         self.state.a[:] = 0.0
         self.model.set_activations(self.rest_activations)
+        # with activation dynamics: the neural drive held, at rest equal to the activation
+        self._excitation = dict(self.rest_activations) if self.activation_dynamics else None
         self._lengths = self._eye.muscle_lengths(self.state)
         self._length_rates = {k: 0.0 for k in self.muscles}
 
@@ -278,22 +313,38 @@ class Simulation:
         return self._rest_state.copy()
 
     def snapshot(self):
-        """What restore() needs to continue from here (the state and the muscle lengths the
-        next length rates are taken from)."""
-        return self.state.copy(), dict(self._lengths)
+        """What restore() needs to continue from here: the state, the muscle lengths the next
+        length rates are taken from and, with activation dynamics, the activations and the
+        excitations (None without: the commands are then not part of the snapshot)."""
+        acts = (dict(self.model.activation), dict(self._excitation)) if self.activation_dynamics else None
+        return self.state.copy(), dict(self._lengths), acts
 
     def restore(self, snap):
-        """Continue from a snapshot, with a fresh integrator (as after reset)."""
+        """Continue from a snapshot, with a fresh integrator (as after reset). Without activation
+        dynamics the held activations are the resting ones, as after reset; with them the
+        snapshot's activations and excitations are restored (they are part of the state)."""
         self.reset()
         self.state = snap[0].copy()
         self._lengths = dict(snap[1])
+        acts = snap[2] if len(snap) > 2 else None
+        if self.activation_dynamics and acts is not None:
+            self.model.set_activations(acts[0])
+            self._excitation = dict(acts[1])
 
     @property
     def activations(self):
+        """The activation of each muscle (what drives the muscle law now)."""
         return dict(self.model.activation)
 
+    @property
+    def excitations(self):
+        """The command held: the neural drive with activation dynamics, else the activation."""
+        return dict(self._excitation if self.activation_dynamics else self.model.activation)
+
     def set_activations(self, values):
-        """values: {muscle: a} (any subset) or a sequence in `muscles` order; a in [0, 1]."""
+        """values: {muscle: a} (any subset) or a sequence in `muscles` order; a in [0, 1]. With
+        activation dynamics these are the excitations (neural drive): the activations follow
+        them from the next step on."""
         if not isinstance(values, dict):
             values = list(values)
             if len(values) != len(self.muscles):
@@ -304,14 +355,26 @@ class Simulation:
                 raise KeyError(f"unknown muscle {k!r}; muscles are {self.muscles}")
             if not np.isfinite(a) or not 0.0 <= a <= 1.0:
                 raise ValueError(f"activation of {k} must be finite and in [0, 1], got {a}")
-        self.model.set_activations(values)
+        if self.activation_dynamics:
+            self._excitation.update({k: float(a) for k, a in values.items()})
+        else:
+            self.model.set_activations(values)
 
     def step(self, h=None):
-        """Advance by h (default dt) holding the current activations. On ConvergenceError the
-        state is left as it was (the integrator already tried halving the step)."""
+        """Advance by h (default dt) holding the current commands. With activation dynamics the
+        muscle law sees the exact activation a(t) of the held excitation at every time the
+        integrator evaluates it (activation.py), and the activations at the step's end are
+        kept. On ConvergenceError the state (activations included) is left as it was (the
+        integrator already tried halving the step)."""
         h = self.dt if h is None else float(h)
         t0 = time.perf_counter()
-        new = self.integrator.advance(self.state, h)
+        if self.activation_dynamics:
+            steps = {k: self.activation_dynamics.step(self.state.t, self.model.activation[k], self._excitation[k])
+                     for k in self.muscles}
+            with self.model.driven_by(lambda t: {k: s.at(t) for k, s in steps.items()}):
+                new = self.integrator.advance(self.state, h)
+        else:
+            new = self.integrator.advance(self.state, h)
         stats = self.integrator.last_stats
         # Newton can converge to a non-physical root after a violent command (the globe spun
         # through several radians in one step): refuse it instead of carrying it on
@@ -323,6 +386,8 @@ class Simulation:
         self._length_rates = {k: (lengths[k] - self._lengths[k]) / h for k in self.muscles}
         self._lengths = lengths
         self.state = new
+        if self.activation_dynamics:
+            self.model.set_activations({k: s.at(new.t) for k, s in steps.items()})
         return StepReport(sum(s.iterations for _, s in stats), len(stats),
                           float(stats[-1][1].residuals[-1]) if stats else 0.0, time.perf_counter() - t0)
 
@@ -332,7 +397,9 @@ class Simulation:
         fick (yaw, pitch, roll) rad, fick_rate rad/s, joint_effort N*m (net muscle torque as the
         generalized force of each Fick angle), quaternion_xyzw, line_of_sight, angular_velocity
         rad/s, muscle_length m, muscle_length_rate m/s (backward difference over the last step),
-        muscle_tension N (dicts in `muscles` order)."""
+        muscle_tension N, activation (what drives each muscle law now) and excitation (the command
+        held: the neural drive with activation dynamics, else equal to activation) (dicts in
+        `muscles` order)."""
         s, m = self.state, self.model
         R = s.bodies[0].R
         d = self.problem.body_dof0[0]
@@ -359,6 +426,8 @@ class Simulation:
             "muscle_length_rate": dict(self._length_rates),
             "muscle_tension": {k: float(np.linalg.norm(v)) for k, v in forces.items()},
             "muscle_force": forces,
+            "activation": self.activations,
+            "excitation": self.excitations,
         }
 
     def muscle_torque(self, forces=None):
@@ -375,7 +444,8 @@ class Simulation:
         out = {"model": self.model_name, "parameter_set": self.parameter_set, "eye": self.eye,
                "model_hash": self.model_hash, "dt": self.dt, "rho_inf": self.rho_inf,
                "muscles": self.muscles, "rest_activations": [self.rest_activations[k] for k in self.muscles],
-               "backend": self.backend}
+               "backend": self.backend,
+               "activation_dynamics": self.activation_dynamics.as_dict() if self.activation_dynamics else None}
         if self.backend == "rom":
             out.update(rom_file=self._eye.file, rom_sha256=self._eye.sha256, rom_modes=int(self.rom.r),
                        rom_trained_eye=self.rom.metadata.get("trained_eye", "left"))
