@@ -89,4 +89,5 @@ class Step:
         """The activation at time t >= t0 (clipped to t0 from below: a time before the step
         start is never asked for by the integrators, and must not extrapolate)."""
         s = max(t - self.t0, 0.0)
-        return self.u + (self.a0 - self.u) * math.exp(-s / self.tau)
+        # a0 + (u - a0)(1 - exp(-s / tau)), with expm1: exactly a0 at the step start, accurate for s << tau
+        return self.a0 - (self.u - self.a0) * math.expm1(-s / self.tau)

@@ -109,7 +109,7 @@ class EyeDynamics(Node):
                  "computes its resting equilibrium (~30 s on coarse), later starts read it from the cache")
         try:
             sim = Simulation(model=model, parameter_set=pset, eye=eye, dt=self._p("dt"), backend=backend,
-                             rom=rom or None, progress=log_reporter(
+                             rom=rom or None, activation_dynamics=bool(self._p("activation_dynamics")), progress=log_reporter(
                                  log.info, f"resting equilibrium, static solves (at most {REST_SOLVES_MAX})",
                                  REST_SOLVES_MAX))
         except (ValueError, KeyError, OSError) as e:  # bad or mismatched ROM file: ValueError; none shipped: OSError
@@ -143,6 +143,9 @@ class EyeDynamics(Node):
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", qos)
         self.pub_clock = (self.create_publisher(Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
                           if self._p("publish_clock") else None)
+        # with activation dynamics the commands are the neural drive: the activation they cause is published
+        self.pub_activation = (self.create_publisher(Float64MultiArray, "~/activation_state", qos)
+                               if sim.activation_dynamics else None)
         self.topic = {name: pub.topic_name for name, pub in self.pub_state.items()}
         self.sub_all = self.create_subscription(Float64MultiArray, "~/activations", self._on_activations, qos)
         self.sub_one = {m: self.create_subscription(Float64, f"~/activation/{m}",
@@ -176,6 +179,8 @@ class EyeDynamics(Node):
 
         log.info(
             f"ready: {model} / {pset} ({sim.backend} backend), dt {sim.dt * 1e3:g} ms, muscles {self.muscles}, rest {np.round(rest, 4).tolist()}, "
+            + (f"commands are neural drive (activation dynamics {sim.activation_dynamics.as_dict()} s), "
+               if sim.activation_dynamics else "") +
             f"real_time_factor {self._p('real_time_factor'):g}, output every {self.runner.output_every} steps"
             + (f", recording to {self.recorder.path}" if self.recorder else "")
             + (", paused" if self.runner.paused else ""))
@@ -266,6 +271,9 @@ class EyeDynamics(Node):
     def _publish_outputs(self, o, t_ns):
         for name, msg in self._state_messages(o, t_ns).items():
             self._publish(self.pub_state[name], self.topic[name], msg, t_ns)
+        if self.pub_activation is not None:
+            self._publish(self.pub_activation, self.pub_activation.topic_name,
+                          messages.activation_state(o, self.muscles), t_ns)
         if self.pub_clock is not None:
             self._publish(self.pub_clock, "/clock", messages.clock(t_ns), t_ns)
         if self._markers_on:

@@ -14,7 +14,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from eye_orbit_core.runner import ns
 
-__all__ = ["ns", "stamp", "clock", "command", "StateMessages", "MusclePaths", "Markers", "diagnostics",
+__all__ = ["ns", "stamp", "clock", "command", "activation_state", "StateMessages", "MusclePaths", "Markers", "diagnostics",
            "STATE_TOPICS"]
 
 # the state topics, relative to the node (~/<name>), in publication order
@@ -36,6 +36,15 @@ def command(value):
     if isinstance(value, (list, tuple, np.ndarray)):
         return Float64MultiArray(data=[float(v) for v in value])
     return Float64(data=float(value))
+
+
+def activation_state(o, muscles):
+    """~/activation_state: the activation of each muscle (Simulation.outputs()["activation"]), in
+    `muscles` order, published when the node runs with activation dynamics."""
+    n = len(muscles)
+    msg = Float64MultiArray(data=[float(o["activation"][m]) for m in muscles])
+    msg.layout.dim = [MultiArrayDimension(label="muscle", size=n, stride=n)]
+    return msg
 
 
 class StateMessages:

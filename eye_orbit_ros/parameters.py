@@ -52,6 +52,10 @@ PARAMETERS = (
     Parameter("start_paused", False, "start paused (use ~/pause false or ~/step)"),
     Parameter("joint_names", None, "Fick yaw, pitch, roll joint names (default <eye>_eye_yaw, ...)"),
     Parameter("frame_id", None, "orbit frame of all stamped outputs (default <eye>_orbit)"),
+    Parameter("activation_dynamics", False, "true: the command topics are the neural drive (excitation) and the "
+                                            "activation follows it by first-order dynamics with the parameter set's "
+                                            "time constants, published on ~/activation_state; false: they are the "
+                                            "activation itself"),
     Parameter("command_timeout", 0.0, "simulated s without a command before timeout_behavior; 0 = never",
               read_only=False, range=(0.0, 3600.0)),
     Parameter("timeout_behavior", "hold", "hold (keep the last command) or rest (resting activations)",
