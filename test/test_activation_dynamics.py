@@ -7,6 +7,7 @@ Unit tests run on a small muscle block; the ones that build the eye (the shipped
 of the coarse eye, ~2 s once compiled) are in the slow tier.
 """
 import math
+import time
 
 import numpy as np
 import pytest
@@ -322,10 +323,17 @@ def test_simulation_snapshot_restore_reset_and_failed_step(rom_pair):
             out.append((o["quaternion_xyzw"].tolist(), o["activation"], o["excitation"]))
         return out
     first = run()
-    sim.restore(snap)
-    assert sim.excitations == dict(r, LR=0.5, MR=0.0)
-    sim.set_activations(dict(r, LR=0.0, MR=0.3))
-    assert run() == first
+    again = []
+    for _ in range(2):
+        sim.restore(snap)
+        assert sim.excitations == dict(r, LR=0.5, MR=0.0)
+        sim.set_activations(dict(r, LR=0.0, MR=0.3))
+        again.append(run())
+    assert again[0] == again[1]  # bit for bit
+    # the same activations; the gaze within Newton's tolerance (the continued run reused its
+    # factorization, a restore starts a fresh integrator)
+    assert [a[1:] for a in again[0]] == [f[1:] for f in first]
+    assert np.allclose([a[0] for a in again[0]], [f[0] for f in first], rtol=0, atol=1e-9)
     act = sim.activations
     real = sim.integrator.advance
 
@@ -380,6 +388,7 @@ def test_node_publishes_the_activation_lagging_the_command_and_replays(tmp_path)
 
     rclpy = pytest.importorskip("rclpy")
     from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
@@ -397,7 +406,12 @@ def test_node_publishes_the_activation_lagging_the_command_and_replays(tmp_path)
             Parameter("output_rate_hz", value=1000.0)])
         got = []
         sub_node = rclpy.create_node("probe_activation", context=ctx)
-        sub_node.create_subscription(Float64MultiArray, "/eye_dynamics/activation_state", got.append, 10)
+        sub_node.create_subscription(Float64MultiArray, "/eye_dynamics/activation_state", got.append, 20)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(sub_node)
+        deadline = time.monotonic() + 10.0
+        while node.pub_activation.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
         sim = node.sim
         r = [sim.rest_activations[m] for m in sim.muscles]
         node.runner.publish_current()
@@ -406,7 +420,9 @@ def test_node_publishes_the_activation_lagging_the_command_and_replays(tmp_path)
                 node._on_activations(Float64MultiArray(data=[r[0], 0.7, r[2], r[3]]))
             assert node.runner.step()[0]
         node.shutdown()
-        rclpy.spin_once(sub_node, timeout_sec=0.5)
+        while len(got) < 9 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
         sub_node.destroy_node()
         node.destroy_node()
     finally:
@@ -424,8 +440,8 @@ def test_node_publishes_the_activation_lagging_the_command_and_replays(tmp_path)
     assert a[:2] == [r[mr], r[mr]]
     for k in range(2, 9):
         assert a[k] == pytest.approx(0.7 + (r[mr] - 0.7) * math.exp(-(k - 1) * 1e-3 / 0.005), rel=1e-12)
-    assert a[-1] < 0.7 - 0.2  # still well below the command after 7 ms
-    assert got, "no ~/activation_state message reached a subscriber"
+    assert a[-1] < 0.6  # still 0.15 below the command after 7 ms (without dynamics: 0.7 from the first step)
+    assert [list(m.data) for m in got] == [list(m.data) for _, m in series]  # what a subscriber receives
     out = tmp_path / "replay.json"
     assert cli.main(["replay", str(bag), "--json", str(out)]) == 0
     res = json.loads(out.read_text())
