@@ -1,0 +1,84 @@
+"""Every valid command runs: violent but valid activation commands on the coarse eye, on the FE
+model and on the shipped reduced model, run without a solver failure and with finite outputs.
+
+(a) a return saccade from 20 deg (right) to primary: the planner's rule for a pulse from a held
+    position (burst of the agonist, silenced antagonist, slide to the resting step);
+(b) an instant switch from (MR 1, LR 0) to (MR 0, LR 1) while the eye is at about 20 deg.
+
+The eye starts held at 20 deg right: the static equilibrium with the reciprocal step MR rest +
+0.2, LR 0 (checked to be 20 +- 2 deg on each backend: an input, not a result). FE steps of the
+coarse eye cost seconds each, so the FE runs are short (dt 2 ms, 40 and 30 ms simulated); the
+reduced model runs 100 ms at dt 1 ms.
+"""
+import numpy as np
+import pytest
+
+from eye_orbit_core.runner import outputs_finite
+from eye_orbit_core.saccade import SLIDE_TAU, ActivationProfile, PulseStep, SaccadePlanner, main_sequence_duration
+from eye_orbit_core.simulation import Simulation
+
+pytestmark = pytest.mark.slow
+
+STEP_K = 0.2  # MR rest + 0.2, LR 0: holds about 20 deg to the right (left eye: MR adducts)
+RUNS = {"fe": {"dt": 2e-3, "return_s": 0.040, "switch_s": 0.030},
+        "rom": {"dt": 1e-3, "return_s": 0.100, "switch_s": 0.100}}
+
+
+@pytest.fixture(scope="module", params=["rom", "fe"])
+def held_20(request, warm_rest_cache):
+    """(simulation, snapshot of the eye held at ~20 deg right, the activations holding it)."""
+    backend = request.param
+    if backend == "fe":
+        warm_rest_cache()
+    sim = Simulation("coarse", backend=backend, dt=RUNS[backend]["dt"])
+    r = sim.rest_activations
+    hold = dict(r, MR=r["MR"] + STEP_K, LR=max(0.0, r["LR"] - STEP_K))
+    s = SaccadePlanner(sim, search=False).static_state(hold)
+    yaw = np.degrees(sim.model.gaze(s)["fick_rad"][0])
+    assert -22.0 < yaw < -18.0, f"{backend}: the hold is at {yaw:.2f} deg, not about -20"
+    s.t = 0.0
+    sim.restore((s, sim.snapshot()[1]))
+    sim.set_activations(hold)
+    return backend, sim, sim.snapshot(), hold
+
+
+def run(sim, profile, duration):
+    """Step `duration` s under profile(t); every output finite. Returns the yaw (deg) per step."""
+    yaws = []
+    for _ in range(int(round(duration / sim.dt))):
+        sim.set_activations(profile(sim.t))
+        sim.step()  # raises ConvergenceError if Newton fails even after halving
+        o = sim.outputs()
+        assert outputs_finite(o), f"non-finite output at t = {sim.t:.4f} s"
+        yaws.append(float(np.degrees(o["fick"][0])))
+    return np.array(yaws)
+
+
+def test_return_saccade_from_20_deg_to_primary(held_20):
+    backend, sim, snap, hold = held_20
+    sim.restore(snap)
+    sim.set_activations(hold)
+    r = sim.rest_activations
+    planner = SaccadePlanner(sim, search=False)
+    pulse = planner.pulse_fraction * main_sequence_duration(20.0)  # the rule from a held position
+    burst = planner.burst_activation(20.0, r["LR"])
+    segs = {m: PulseStep(hold[m]) for m in sim.muscles}
+    segs["LR"] = PulseStep(hold["LR"], 0.0, burst, pulse, r["LR"], SLIDE_TAU)
+    segs["MR"] = PulseStep(hold["MR"], 0.0, 0.0, pulse, r["MR"], SLIDE_TAU)
+    yaws = run(sim, ActivationProfile(segs), RUNS[backend]["return_s"])
+    print(f"{backend}: yaw from -20 deg: max {yaws.max():.2f} deg, end {yaws[-1]:.2f} deg")
+    assert yaws.max() > -10.0  # the eye turned at least half way back towards primary
+
+
+def test_instant_switch_from_medial_to_lateral_rectus_at_20_deg(held_20):
+    backend, sim, snap, hold = held_20
+    sim.restore(snap)
+    r = sim.rest_activations
+    t_switch = 0.004
+    medial = dict(r, MR=1.0, LR=0.0)
+    lateral = dict(r, MR=0.0, LR=1.0)
+    yaws = run(sim, lambda t: medial if t < t_switch - 1e-9 else lateral, RUNS[backend]["switch_s"])
+    k = int(round(t_switch / sim.dt))
+    print(f"{backend}: yaw at the switch {yaws[k - 1]:.2f} deg, min {yaws.min():.2f}, end {yaws[-1]:.2f} deg")
+    assert -24.0 < yaws[k - 1] < -18.0  # about 20 deg when the command flips
+    assert yaws[-1] > yaws[k - 1] + 5.0  # and the lateral rectus then turns the eye left
