@@ -471,3 +471,34 @@ def test_newton_tolerance_is_relative_to_the_problems_force_scale():
     tight, loose = run(None), run(1e4)
     assert loose.iterations < tight.iterations
     assert loose.residuals[-1] <= 1e-6 * 1e4 < loose.residuals[-2]
+
+
+def test_training_leaves_out_snapshots_whose_projection_crushes_an_element():
+    """min_volume_ratio is det F (a uniform stretch: lambda^3); a projection that crushes an
+    element far beyond the FE state (here: a basis that cannot hold the state's local
+    compression) is left out of the weights' fit, a faithful one is kept."""
+    from eye_orbit_core.reduced.train import _faithful, min_volume_ratio
+    pb, fe = fe_trajectory()
+    s = fe[0].copy()
+    s.u = 0.1 * pb.mesh.nodes  # x -> 1.1 x on the free nodes, the plate's nodes carried at its pose
+    s.u[~pb._free_mask.reshape(-1, 3).any(axis=1)] = 0.0
+    full = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
+    assert min_volume_ratio(pb, fe[0]) == pytest.approx(1.0)
+    keep, dropped = _faithful(full, fe, list(range(len(fe))))
+    assert keep == list(range(len(fe))) and dropped == 0  # the full basis reproduces every state
+    # a basis expanded about a crushed state (one node pushed 90 % across its element) with one
+    # mode that cannot undo it: the crushed state projects onto itself (kept), the undeformed
+    # one onto the crushed shape (left out)
+    crushed = fe[0].copy()
+    n = pb.mesh.n_nodes
+    free_nodes = np.flatnonzero(pb._free_mask.reshape(n, 3).all(axis=1))
+    node = free_nodes[0]
+    e = np.flatnonzero((pb.assembler.tets == node).any(axis=1))[0]
+    crushed.u = crushed.u.copy()
+    crushed.u[node, 0] += 0.9 * np.ptp(pb.mesh.nodes[pb.assembler.tets[e], 0])
+    assert min_volume_ratio(pb, crushed) < 0.5
+    V = np.zeros((pb.n_free, 1))
+    V[int(pb.red[free_nodes[-1], 0]), 0] = 1.0  # x of another node
+    one = ReducedProblem(pb, V, crushed.u)
+    keep, dropped = _faithful(one, [crushed, fe[0]], [0, 1])
+    assert keep == [0] and dropped == 1

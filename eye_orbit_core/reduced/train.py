@@ -34,11 +34,13 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     V, sigma = pod(S, energy_tol, max_modes)
     full = ReducedProblem(problem, V, rest.u)
     pick = list(range(0, len(states), ecsw_every)) if ecsw_states is None else list(ecsw_states)
+    pick, distorted = _faithful(full, states, pick)
     snaps = [full.reduce(states[i]) for i in pick]
     sampling, report = ecsw.train(full, snaps, ecsw_tol, progress)
     energy_left = float(1.0 - np.sum(sigma[:V.shape[1]] ** 2) / np.sum(sigma ** 2))
     meta = dict(metadata or {})
     meta.update({"n_states": len(states), "energy_tol": energy_tol, "modes": V.shape[1],
+                 "ecsw_distorted_snapshots": distorted,
                  "energy_discarded": energy_left, "ecsw_tol": ecsw_tol, "ecsw_states": len(snaps),
                  "ecsw": asdict(report), "envelope": envelope(V, S, activations)})
     stretch = {}
@@ -55,6 +57,38 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     model = ReducedModel(V, rest.u.copy(), [b.copy() for b in rest.bodies], sampling, full.inertia.arrays(), meta,
                          stretch, section_weights)
     return model
+
+
+MIN_VOLUME_RATIO = 0.5  # a projection whose most compressed element keeps less than this of the FE's J
+
+
+def min_volume_ratio(problem, state):
+    """The smallest element volume ratio det F of an FE state (nodes a body carries at its pose)."""
+    asm = problem.assembler
+    u = problem.node_fields(state, dynamic=False)[0]
+    F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
+    return float(np.linalg.det(F).min())
+
+
+def _faithful(full, states, pick):
+    """The picked states whose projection onto the basis does not distort an element far beyond
+    the FE state itself (its smallest det F at least MIN_VOLUME_RATIO of the FE's), and how
+    many were left out. A truncated basis can take a large-rotation state close to inverting a
+    thin element; such a projection has unit forces orders of magnitude above the others, and
+    one such snapshot outweighs all the rest in the fit (and says nothing about the states the
+    model will meet: they are its own solutions, not projections)."""
+    pb = full.problem
+    keep = []
+    for i in pick:
+        s = states[i]
+        j_fe = min_volume_ratio(pb, s)
+        j_proj = min_volume_ratio(pb, full.lift(full.reduce(s)))
+        if j_proj >= MIN_VOLUME_RATIO * j_fe:
+            keep.append(i)
+    if not keep:
+        raise ValueError(f"every training state's projection onto the {full.r}-mode basis distorts an element "
+                         "beyond MIN_VOLUME_RATIO of the FE's: more modes are needed")
+    return keep, len(pick) - len(keep)
 
 
 def envelope(V, S, activations=None):
