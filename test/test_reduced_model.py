@@ -502,3 +502,14 @@ def test_training_leaves_out_snapshots_whose_projection_crushes_an_element():
     one = ReducedProblem(pb, V, crushed.u)
     keep, dropped = _faithful(one, [crushed, fe[0]], [0, 1])
     assert keep == [0] and dropped == 1
+
+
+def test_ecsw_rows_count_alike_whatever_a_few_violent_snapshots_do():
+    """Each snapshot's rows are divided by its own force (floored at 1e-3 of the median): one
+    snapshot a million times stronger than the others does not shrink theirs, a vanishing one
+    is floored."""
+    from eye_orbit_core.reduced.ecsw import snapshot_divisors
+    d = snapshot_divisors([1.0, 2.0, 1.5, 1e6, 1e-9])
+    assert np.allclose(d[:4], [1.0, 2.0, 1.5, 1e6])
+    assert d[4] == pytest.approx(1e-3 * 1.5)
+    assert np.all(snapshot_divisors([0.0, 0.0]) == 1.0)

@@ -49,6 +49,20 @@ def unit_contributions(full, rstate):
     return Ce, Cg
 
 
+def snapshot_divisors(norms):
+    """What each snapshot's rows are divided by: its total's norm, so that quiet and violent
+    snapshots count alike, floored at 1e-3 of the median norm so that a snapshot whose total
+    nearly vanishes is not blown up. The floor is relative to the median, not the largest: a few
+    snapshots with forces orders above the rest (crushed patches of the thin contact layer)
+    would otherwise floor all the others, whose rows then hardly count, and the fit would
+    sample just the few units those few need (7 nodal-volume groups of 8000 on the full coarse
+    training set, and static positions off by 5 deg)."""
+    norms = np.asarray(norms, float)
+    med = float(np.median(norms)) if len(norms) else 0.0
+    floor = 1e-3 * med if med > 0 else (1e-3 * norms.max() if len(norms) and norms.max() > 0 else 1.0)
+    return np.maximum(norms, floor)
+
+
 def train(full, snapshots, tol=1e-3, progress=None):
     """Weights for the units of `full` (a ReducedProblem with Sampling.full) from reduced
     snapshot states (ReducedProblem.reduce of FE states). Returns (Sampling, ECSWReport);
@@ -84,8 +98,7 @@ def train(full, snapshots, tol=1e-3, progress=None):
             fits[name] = None
             continue
         norms = np.array([np.linalg.norm(B.sum(axis=1)) for B in blocks])
-        floor = 1e-3 * norms.max() if norms.max() > 0 else 1.0
-        G = np.vstack([B / max(nm, floor) for B, nm in zip(blocks, norms)])
+        G = np.vstack([B / d for B, d in zip(blocks, snapshot_divisors(norms))])
         res = nnls(G, G.sum(axis=1), tol)
         if not res.converged:
             raise ValueError(f"ECSW: the {name} units cannot meet tolerance {tol:g} (reached {res.residual:.3g} "
