@@ -241,9 +241,11 @@ def machine():
 
 def model_hashes(sim):
     """Simulation.model_hash of both eyes (the file is trained on the left and mirrored)."""
-    from ..simulation import load_mesh, model_hash, model_spec
+    from ..simulation import build_model, load_mesh, model_hash, model_spec
     mesh = model_spec(sim.model_name)["mesh"]
-    return {"left": sim.model_hash, "right": model_hash(load_mesh(mesh, "right"), sim.cfg, "right")}
+    # a model with cables hashes them too: the right eye's are its own (mirrored) cables
+    cables = build_model(sim.model_name, sim.cfg, "right")[2].cable_spec() if sim.model.cables else None
+    return {"left": sim.model_hash, "right": model_hash(load_mesh(mesh, "right"), sim.cfg, "right", cables)}
 
 
 def default_store(out):

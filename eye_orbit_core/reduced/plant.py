@@ -21,8 +21,12 @@ ENVELOPE_MARGIN = 0.1  # of a trained range, on either side, before a state coun
 
 def shipped_path(model_name):
     """The reduced model shipped for a model preset (FileNotFoundError naming the fix if none)."""
+    from ..simulation import model_spec
     path = Path(str(ROM_DIR / f"{model_name}.npz"))
     if not path.is_file():
+        if model_spec(model_name)["obliques"]:
+            raise FileNotFoundError(f"no reduced model is shipped for the six-muscle model {model_name!r}, and "
+                                    "`eye-orbit rom train` takes the four-recti presets only so far: use backend fe")
         raise FileNotFoundError(f"no reduced model is shipped for model {model_name!r} ({path}); "
                                 f"train one with `eye-orbit rom train --model {model_name} --out FILE` "
                                 "and pass it as rom=FILE")
