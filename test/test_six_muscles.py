@@ -16,6 +16,7 @@ from eye_orbit_core.reduced import ReducedProblem
 from eye_orbit_core.reduced.plant import shipped_path
 from eye_orbit_core.rigid import RigidBody, exp_so3
 from eye_orbit_core.simulation import build_model, model_hash, model_spec
+from test_reduced_model import moved_state  # noqa: E402
 
 SIX = ["LR", "MR", "SR", "IR", "SO", "IO"]
 
@@ -138,13 +139,7 @@ def test_reduced_problem_with_a_body_element_is_the_fe_with_the_full_basis(rng):
     """Full basis, every unit at weight 1: residual, tangent (with the cable's stiffness and
     force-velocity damping) and energy equal Problem.evaluate's to round-off."""
     pb, cable = cable_block()
-    s = pb.initial_state(0.004)
-    free = pb._free_mask
-    s.u[free] = 2e-4 * rng.standard_normal(free.sum())
-    s.bodies[0].c = 2e-4 * rng.standard_normal(3)
-    s.bodies[0].R = exp_so3([0.1, -0.2, 0.15])
-    s.v[:] = 1e-2 * rng.standard_normal(pb.n_dofs)
-    s.vdot[:] = rng.standard_normal(pb.n_dofs)
+    s = moved_state(pb, rng)  # displaced, rotated, spinning: every term of the residual is on
     load = cable.load(s.t, s.bodies[0].c, s.bodies[0].R, s.v[-6:])
     assert cable.wraps(s.bodies[0].c, s.bodies[0].R) and load.tension > 0.05
     assert np.abs(load.damping).max() > 0  # the force-velocity term is in the tangent
