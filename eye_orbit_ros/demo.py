@@ -172,7 +172,10 @@ class TargetPlayer:
             self.next_at = self.t_sim + 0.05
         if self.waiting and self.outcomes() >= self.k:  # the last target's plan is done: count from here
             self.waiting, self.next_at = False, self.t_sim + self.interval
-        if not self.waiting and self.t_sim >= self.next_at and self.k <= len(self.targets):
+        # a target goes out only once the generator's subscription is matched: the publisher is
+        # volatile, so one published before discovery is lost and its plan never comes
+        matched = self.k >= len(self.targets) or self.pub.get_subscription_count() > 0
+        if not self.waiting and self.t_sim >= self.next_at and self.k <= len(self.targets) and matched:
             if self.k > 0:
                 self.held.append((self.targets[self.k - 1], self.position))
             if self.k < len(self.targets):
