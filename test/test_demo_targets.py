@@ -1,6 +1,7 @@
 """The demo's vision-system stand-in (demo.TargetPlayer) publishes a gaze target only once the
 generator's subscription is matched: its publisher is volatile, so a target sent before discovery
 is lost, and the demo would wait for that target's plan forever."""
+import os
 import threading
 import time
 
@@ -8,7 +9,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-DOMAIN = 91
+DOMAIN = 180 + os.getpid() % 15  # a range no other test uses: no cross-talk
 
 
 def _wait(cond, timeout=20.0):
