@@ -27,6 +27,16 @@ def shape_gradients(mesh):
     return dN, V0
 
 
+def deformation_gradients(u, tets, dN):
+    """F = I + grad u (m, 3, 3) of linear tets for node displacements u (n, 3)."""
+    return np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[tets], dN)
+
+
+def fibre_stretch(u, tets, dN, fibre):
+    """|F m| per element for node displacements u (fibre m of each element)."""
+    return np.linalg.norm(np.einsum("miJ,mJ->mi", deformation_gradients(u, tets, dN), fibre), axis=1)
+
+
 class Assembler:
     """Internal, inertial and viscous forces and tangents of a mesh with materials.
 

@@ -10,6 +10,7 @@ import os
 import meshio
 import numpy as np
 
+from .assembly import deformation_gradients
 from .material_kernels import element_part, full_stress, volumetric
 
 
@@ -19,8 +20,7 @@ def cauchy_stress(problem, state):
     asm = problem.assembler
     asm.activation = problem.activation_at(state.t)
     u, _, _ = problem.node_fields(state, dynamic=False)
-    ue = u[asm.tets]  # (m, 4, 3)
-    F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", ue, asm.dN)
+    F = deformation_gradients(u, asm.tets, asm.dN)
     J = np.linalg.det(F)
     pbar = np.zeros(len(F))
     if len(asm.nv_elems):

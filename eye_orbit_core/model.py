@@ -15,7 +15,7 @@ import numpy as np
 from scipy.special import lambertw
 
 from . import config as config_mod
-from .assembly import Assembler
+from .assembly import Assembler, fibre_stretch
 from .gaze import gaze
 from .materials import hill_params, muscle as muscle_material, neo_hooke_from_E_nu
 from .problem import Problem
@@ -196,8 +196,7 @@ class EyeModel:
     def path_length(self, m, u):
         """Path length (m) of muscle m for node displacements u (n, 3; only its nodes are read)."""
         asm = self._muscle_asm[m]
-        F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
-        stretch = np.linalg.norm(np.einsum("miJ,mJ->mi", F, asm.fibre), axis=1)
+        stretch = fibre_stretch(u, asm.tets, asm.dN, asm.fibre)
         return float(self.path_length0[m] * np.sum(stretch * asm.V0) / asm.V0.sum())
 
     def section_points(self, state):

@@ -238,7 +238,8 @@ def test_muscle_outputs_from_the_reduced_state():
     """Section force from the straddling elements only equals the FE sum over the whole muscle
     (EyeModel.muscle_forces' definition); the ECSW stretch mean follows the exact one."""
     from eye_orbit_core.assembly import Assembler
-    from eye_orbit_core.reduced.outputs import SectionForce, StretchWeights, fibre_stretch, region_elements
+    from eye_orbit_core.assembly import fibre_stretch
+    from eye_orbit_core.reduced.outputs import SectionForce, StretchWeights, region_elements
     pb, fe = fe_trajectory((6, 2, 2))
     rp = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
     distal = np.flatnonzero(pb.mesh.nodes[:, 0] > 0.3 * L)
@@ -484,7 +485,7 @@ def test_training_leaves_out_snapshots_whose_projection_crushes_an_element():
     s.u[~pb._free_mask.reshape(-1, 3).any(axis=1)] = 0.0
     full = ReducedProblem(pb, np.eye(pb.n_free), np.zeros((pb.mesh.n_nodes, 3)))
     assert min_volume_ratio(pb, fe[0]) == pytest.approx(1.0)
-    keep, dropped = _faithful(full, fe, list(range(len(fe))))
+    keep, _, dropped = _faithful(full, fe, list(range(len(fe))))
     assert keep == list(range(len(fe))) and dropped == 0  # the full basis reproduces every state
     # a basis expanded about a crushed state (one node pushed 90 % across its element) with one
     # mode that cannot undo it: the crushed state projects onto itself (kept), the undeformed
@@ -500,8 +501,9 @@ def test_training_leaves_out_snapshots_whose_projection_crushes_an_element():
     V = np.zeros((pb.n_free, 1))
     V[int(pb.red[free_nodes[-1], 0]), 0] = 1.0  # x of another node
     one = ReducedProblem(pb, V, crushed.u)
-    keep, dropped = _faithful(one, [crushed, fe[0]], [0, 1])
+    keep, snaps, dropped = _faithful(one, [crushed, fe[0]], [0, 1])
     assert keep == [0] and dropped == 1
+    assert np.array_equal(snaps[0].q, one.reduce(crushed).q)
 
 
 def test_ecsw_rows_count_alike_whatever_a_few_violent_snapshots_do():

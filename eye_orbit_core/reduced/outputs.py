@@ -13,6 +13,7 @@ training snapshots, so a few weighted elements give it.
 """
 import numpy as np
 
+from ..assembly import fibre_stretch
 from . import kernels
 from .nnls import nnls
 from .reduced_problem import Lift
@@ -100,12 +101,6 @@ class SectionForce:
             raise ValueError(f"section weights cannot meet tolerance {tol:g} (reached {res.residual:.3g})")
         keep = np.flatnonzero(res.x > 0)
         return cls(rp, elements, distal, exact.cut_elements[keep], res.x[keep])
-
-
-def fibre_stretch(u, tets, dN, fibre):
-    """|F m| per element for node displacements u."""
-    F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[tets], dN)
-    return np.linalg.norm(np.einsum("miJ,mJ->mi", F, fibre), axis=1)
 
 
 class StretchWeights:

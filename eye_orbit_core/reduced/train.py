@@ -4,6 +4,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from ..assembly import deformation_gradients
 from . import ecsw
 from .basis import pod
 from .outputs import SectionForce, StretchWeights, region_elements
@@ -34,8 +35,7 @@ def train(problem, states, rest, energy_tol=1e-6, max_modes=None, ecsw_tol=1e-3,
     V, sigma = pod(S, energy_tol, max_modes)
     full = ReducedProblem(problem, V, rest.u)
     pick = list(range(0, len(states), ecsw_every)) if ecsw_states is None else list(ecsw_states)
-    pick, distorted = _faithful(full, states, pick)
-    snaps = [full.reduce(states[i]) for i in pick]
+    pick, snaps, distorted = _faithful(full, states, pick)
     sampling, report = ecsw.train(full, snaps, ecsw_tol, progress)
     energy_left = float(1.0 - np.sum(sigma[:V.shape[1]] ** 2) / np.sum(sigma ** 2))
     meta = dict(metadata or {})
@@ -66,29 +66,27 @@ def min_volume_ratio(problem, state):
     """The smallest element volume ratio det F of an FE state (nodes a body carries at its pose)."""
     asm = problem.assembler
     u = problem.node_fields(state, dynamic=False)[0]
-    F = np.eye(3)[None] + np.einsum("mai,maJ->miJ", u[asm.tets], asm.dN)
-    return float(np.linalg.det(F).min())
+    return float(np.linalg.det(deformation_gradients(u, asm.tets, asm.dN)).min())
 
 
 def _faithful(full, states, pick):
     """The picked states whose projection onto the basis does not distort an element far beyond
-    the FE state itself (its smallest det F at least MIN_VOLUME_RATIO of the FE's), and how
-    many were left out. A truncated basis can take a large-rotation state close to inverting a
+    the FE state itself (its smallest det F at least MIN_VOLUME_RATIO of the FE's): their
+    indices, their reduced states, and how many were left out. A truncated basis can take a large-rotation state close to inverting a
     thin element; such a projection has unit forces orders of magnitude above the others, and
     one such snapshot outweighs all the rest in the fit (and says nothing about the states the
     model will meet: they are its own solutions, not projections)."""
     pb = full.problem
-    keep = []
+    keep, reduced = [], []
     for i in pick:
-        s = states[i]
-        j_fe = min_volume_ratio(pb, s)
-        j_proj = min_volume_ratio(pb, full.lift(full.reduce(s)))
-        if j_proj >= MIN_VOLUME_RATIO * j_fe:
+        s, rs = states[i], full.reduce(states[i])
+        if min_volume_ratio(pb, full.lift(rs)) >= MIN_VOLUME_RATIO * min_volume_ratio(pb, s):
             keep.append(i)
+            reduced.append(rs)
     if not keep:
         raise ValueError(f"every training state's projection onto the {full.r}-mode basis distorts an element "
                          "beyond MIN_VOLUME_RATIO of the FE's: more modes are needed")
-    return keep, len(pick) - len(keep)
+    return keep, reduced, len(pick) - len(keep)
 
 
 def envelope(V, S, activations=None):
