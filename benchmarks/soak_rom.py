@@ -31,7 +31,7 @@ from support.machine import machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = ROOT / "install" / "eye_orbit_ros" / "lib" / "eye_orbit_ros" / "eye_dynamics"
-DOMAIN = 230 + os.getpid() % 20
+DOMAIN = 1 + os.getpid() % 19  # Fast DDS takes domain ids up to 232; 1-19 is clear of the tests
 NS = "/eye_dynamics"
 
 

@@ -36,6 +36,11 @@ class ConvergenceError(RuntimeError):
     """Newton did not converge (after every allowed step cut)."""
 
 
+class NonFiniteStart(ConvergenceError):
+    """The state Newton was to start from already has a non-finite residual (an element
+    inverted there): a better start may still converge."""
+
+
 @dataclass
 class NewtonSettings:
     rtol: float = 1e-8          # residual tolerance, relative to the force scale of the step
@@ -89,6 +94,8 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
     pot = None  # potential energy of `state`, carried over from the accepted trial
     if rn <= settings.atol + settings.rtol * max(force, 1e-300):
         return state, stats
+    if not np.isfinite(rn):
+        raise NonFiniteStart("residual is not finite at Newton's start (an element inverted?)")
     for it in range(1, settings.max_iterations + 1):
         if not np.isfinite(rn):
             raise ConvergenceError("residual is not finite (an element inverted?)")
@@ -296,7 +303,14 @@ class GeneralizedAlpha:
 
         seed = base.copy()
         seed._dq = dq0
-        new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
-                            tag=("dynamic", h))
+        try:
+            new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
+                                tag=("dynamic", h))
+        except NonFiniteStart:
+            # the predictor (constant pseudo-acceleration) carried a fast-moving eye into an
+            # inverted element: start from the last positions instead (dq = 0), which are finite
+            seed._dq = np.zeros_like(dq0)
+            new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
+                                tag=("dynamic", h))
         del new._dq
         return new, stats

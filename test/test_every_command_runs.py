@@ -84,3 +84,25 @@ def test_instant_switch_from_medial_to_lateral_rectus_at_20_deg(held_20):
     print(f"{backend}: yaw at the switch {yaws[k - 1]:.2f} deg, min {yaws.min():.2f}, end {yaws[-1]:.2f} deg")
     assert -24.0 < yaws[k - 1] < -18.0  # about 20 deg when the command flips
     assert yaws[-1] > yaws[k - 1] + 2.0  # and the lateral rectus then turns the eye back, to the left
+
+
+def jumping_commands(seed, low, high):
+    """A command stream that jumps every step: each muscle an independent value drawn from
+    [low, high] and clipped to [0, 1], as the node's command intake clips (runner.Runner.submit)."""
+    rng = np.random.default_rng(seed)
+    return lambda muscles: dict(zip(muscles, np.clip(rng.uniform(low, high, len(muscles)), 0.0, 1.0)))
+
+
+@pytest.mark.parametrize("low, high", [(0.0, 1.0), (-0.5, 1.5)], ids=["uniform", "clipped-fuzz"])
+def test_commands_that_jump_every_step_run_on_the_reduced_model(low, high):
+    """(c) every muscle jumps to a new random activation every step, 100 steps: the uniform
+    stream in [0, 1] and the clipped output of fuzz inputs in [-0.5, 1.5] (a third of the values
+    are 0 or 1). The eye swings at up to 160 deg/s under co-contraction, and the integrator's
+    predictor (constant pseudo-acceleration) carried it into an inverted element: the uniform
+    stream failed at step 18 (t = 18 ms) before Newton learnt to start from the last positions
+    instead (integrators.NonFiniteStart)."""
+    sim = Simulation("coarse", backend="rom", dt=1e-3)
+    draw = jumping_commands(7, low, high)
+    yaws = run(sim, lambda t: draw(sim.muscles), 0.100)
+    print(f"jumping commands [{low}, {high}]: yaw from {yaws.min():.2f} to {yaws.max():.2f} deg")
+    assert np.ptp(yaws) > 1.0  # the commands did move the eye
