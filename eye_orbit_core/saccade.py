@@ -173,6 +173,22 @@ class OutOfRange(ValueError):
         self.reach_deg, self.horizontal = reach_deg, horizontal
 
 
+def _secant_in_bracket(trials, lo, e_lo, hi):
+    """Next pulse length (steps) of the landing search: the secant through the two trials that
+    landed nearest the target (the landing error is close to linear in the pulse length), kept
+    inside the bracket (lo, hi); regula falsi on the bracket while there is no secant. Regula
+    falsi alone keeps the assumed end e(lo) = -amplitude while every trial overshoots, and
+    creeps toward the root a step or two a trial (its 6 trials left a 10 deg saccade 0.7 deg
+    long on the reduced model; the secant lands it in 3)."""
+    near = sorted(trials, key=lambda k: abs(trials[k]))[:2]
+    if len(near) == 2 and trials[near[0]] != trials[near[1]]:
+        (n1, e1), (n2, e2) = ((k, trials[k]) for k in near)
+        n = n1 - e1 * (n2 - n1) / (e2 - e1)
+    else:
+        n = lo + (hi - lo) * (-e_lo) / (trials[hi] - e_lo)
+    return min(max(int(round(n)), lo + 1), hi - 1)
+
+
 class SaccadePlanner:
     """Pulse-step (with antagonist inhibition) activations for a gaze shift, from the model.
 
@@ -399,7 +415,7 @@ class SaccadePlanner:
             if trial(hi) < 0:
                 best = hi  # even the longest pulse falls short: say so, use it
             else:
-                # regula falsi on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
+                # a safeguarded secant on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
                 # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
                 lo, e_lo = n0, -np.radians(amplitude_deg)
                 n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
@@ -411,9 +427,7 @@ class SaccadePlanner:
                         lo, e_lo = n, e
                     else:
                         hi = n
-                    e_hi = trials[hi]
-                    n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
-                    n = min(max(n, lo + 1), hi - 1)
+                    n = _secant_in_bracket(trials, lo, e_lo, hi)
                     if n in trials:  # the interpolation repeats itself: halve instead
                         n = (lo + hi) // 2
                         if n in trials:
