@@ -2,7 +2,9 @@
 
 The state series come from the node's ``joint_states`` (Fick angles), else from its gaze
 quaternions; movements are detected by :func:`eye_orbit_core.movements.detect`; the commanded
-activations are the zero-order-hold history of the bag's commands (docs/offline.md).
+activations are the zero-order-hold history of the bag's commands (docs/offline.md). A node run
+with activation dynamics also records ``~/activation_state``: the commands are then the neural
+drive, and the activation that drove the muscles is plotted beside them and summarised.
 """
 from __future__ import annotations
 
@@ -56,6 +58,20 @@ def _series(bag, found, md):
     return t, fick, los, tensions
 
 
+def _activation_state(bag, found, muscles):
+    """(t s, {muscle: (N,)}) from ~/activation_state, or None when the bag has none. The
+    message's layout names the muscles only by count; their order is the metadata's."""
+    topic = found.get("activation_state")
+    data = bag.topics.get(topic) if topic else None
+    if not data or not muscles:
+        return None
+    vals = np.array([list(m.data) for _, m in data], float)
+    if vals.ndim != 2 or vals.shape[1] != len(muscles):
+        raise BagError(f"{topic} carries {vals.shape[-1] if vals.ndim == 2 else '?'} values per message "
+                       f"for {len(muscles)} muscles {muscles}")
+    return log_times(data) * 1e-9, {m: vals[:, i] for i, m in enumerate(muscles)}
+
+
 def _diagnostics(bag, found):
     """Key/values of the last /diagnostics message and the measured real-time factor in it."""
     topic = found["diagnostics"]
@@ -99,6 +115,7 @@ def analyze(path, out_dir, log=print):
     if commands and muscles:
         start = md.get("rest_activations") or [np.nan] * len(muscles)
         timeline = command_timeline(commands, muscles, start)
+    act_state = _activation_state(bag, found, muscles)
     all_t = [tt for v in bag.topics.values() for tt, _ in v]
     diag, rtf = _diagnostics(bag, found)
 
@@ -123,14 +140,23 @@ def analyze(path, out_dir, log=print):
         ax.set_xlabel("time (s)"); ax.set_ylabel("muscle tension (mN)"); ax.set_title("muscle tensions")
         ax.grid(True, alpha=0.3); ax.legend()
         plots["muscle_tensions"] = _save(fig, out / "muscle_tensions.png")
-    if timeline is not None:
-        ts, rows = timeline
-        t_end = max(float(t[-1]) if len(t) else 0.0, ts[-1] * 1e-9)
+    if timeline is not None or act_state is not None:
         fig, ax = plt.subplots(figsize=(7, 4))
-        for i, k in enumerate(muscles):
-            ax.step(np.append(ts * 1e-9, t_end), np.append(rows[:, i], rows[-1, i]), where="post", label=k)
-        ax.set_xlabel("time (s)"); ax.set_ylabel("activation (-)"); ax.set_title("commanded activations (zero-order hold)")
-        ax.grid(True, alpha=0.3); ax.legend()
+        if timeline is not None:
+            ts, rows = timeline
+            t_end = max(float(t[-1]) if len(t) else 0.0, ts[-1] * 1e-9)
+            for i, k in enumerate(muscles):
+                ax.step(np.append(ts * 1e-9, t_end), np.append(rows[:, i], rows[-1, i]), where="post",
+                        color=f"C{i}", ls="--" if act_state is not None else "-",
+                        label=f"{k} drive" if act_state is not None else k)
+        if act_state is not None:
+            ta, series = act_state
+            for i, k in enumerate(muscles):
+                ax.plot(ta, series[k], color=f"C{i}", label=f"{k} activation")
+        ax.set_xlabel("time (s)"); ax.set_ylabel("activation (-)")
+        ax.set_title("neural drive commanded (dashed, zero-order hold) and activation" if act_state is not None
+                     else "commanded activations (zero-order hold)")
+        ax.grid(True, alpha=0.3); ax.legend(fontsize="small", ncol=2)
         plots["activations"] = _save(fig, out / "activations.png")
 
     summary = {
@@ -147,6 +173,10 @@ def analyze(path, out_dir, log=print):
                  "max_abs_pitch_deg": float(np.degrees(np.abs(fick[:, 1]).max())) if len(t) else None,
                  "peak_speed_deg_s": float(speed.max()) if len(t) else None},
         "movements": moves,
+        "activation_state": None if act_state is None else {
+            "topic": found["activation_state"], "samples": int(len(act_state[0])),
+            "peak": {m: float(v.max()) for m, v in act_state[1].items()},
+            "final": {m: float(v[-1]) for m, v in act_state[1].items()}},
         "plots": plots,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
@@ -186,6 +216,10 @@ def command(args):
           f"{s['commands']} activation commands")
     if s["real_time_factor_measured"] is not None:
         print(f"  measured real-time factor (last diagnostics) {s['real_time_factor_measured']:.3g}")
+    a = s["activation_state"]
+    if a:
+        print(f"  activation dynamics: {a['samples']} activation states; peak "
+              + ", ".join(f"{m} {v:.3f}" for m, v in a["peak"].items()))
     print(f"  {len(s['movements'])} movement(s)")
     for i, m in enumerate(s["movements"], 1):
         print(f"   {i}. {m['direction']:5s} {m['amplitude_deg']:.2f} deg at {m['onset_s']:.3f} s, "

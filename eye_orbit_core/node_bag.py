@@ -20,8 +20,8 @@ __all__ = ["find_topics", "read_commands", "command_timeline", "model_metadata",
 
 def find_topics(topics):
     """The node's topics by suffix. Returns {'prefix', 'gaze', 'joint_states', 'muscle_states',
-    'muscle_forces', 'gaze_direction', 'activations', 'activation': {muscle: topic},
-    'diagnostics', 'clock'} (None where absent)."""
+    'muscle_forces', 'gaze_direction', 'activations', 'activation_state', 'activation': {muscle:
+    topic}, 'diagnostics', 'clock'} (None where absent)."""
     topics = list(topics)
     prefixes = set()
     for suffix in ("/gaze", "/joint_states", "/muscle_states"):
@@ -35,7 +35,8 @@ def find_topics(topics):
         cands |= {m.group(1) for t in topics if (m := re.match(r"(.*)/activation/[^/]+$", t))}
         prefix = cands.pop() if len(cands) == 1 else None
     found = {"prefix": prefix, "activation": {}}
-    for name in ("gaze", "joint_states", "muscle_states", "muscle_forces", "gaze_direction", "activations"):
+    for name in ("gaze", "joint_states", "muscle_states", "muscle_forces", "gaze_direction", "activations",
+                 "activation_state"):
         t = f"{prefix}/{name}" if prefix is not None else None
         found[name] = t if t in topics else None
     if prefix is not None:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")  # message classes for the recorder
@@ -40,6 +41,8 @@ def _record_outputs(rec, sim, t_ns):
     """What the node publishes after a step, recorded (the node's own message code)."""
     for name, msg in messages.StateMessages(sim.muscles, JOINTS, "left_orbit")(sim.outputs(), t_ns).items():
         rec.record(f"{P}/{name}", msg, t_ns)
+    if sim.activation_dynamics:
+        rec.record(f"{P}/activation_state", messages.activation_state(sim.outputs(), sim.muscles), t_ns)
     rec.record("/clock", messages.clock(t_ns), t_ns)
 
 
@@ -251,6 +254,30 @@ def test_analyze(bag, tmp_path, capsys):
     assert s["model"]["model"] == "coarse" and s["model"]["muscles"] == ["LR", "MR", "SR", "IR"]
     assert s["real_time_factor_measured"] == pytest.approx(0.0421)
     assert "1 movement" in text and "left" in text
+
+
+def test_analyze_reads_the_activation_state(tmp_path, capsys):
+    """A run with activation dynamics (the reduced model, for speed): the commands are the
+    neural drive, and analyze reports the activation the node recorded on ~/activation_state,
+    which follows the drive by the closed form of the first-order dynamics."""
+    sim = Simulation("coarse", "calibrated", "left", backend="rom", activation_dynamics=True)
+    tau = sim.activation_dynamics.tau_activation
+    drive = dict(sim.rest_activations, LR=0.5)
+    path = tmp_path / "drive.mcap"
+    record_run(path, sim, {PULSE_AT: [("/activations", Float64MultiArray(data=[drive[m] for m in sim.muscles]))]},
+               STEPS)
+    out = tmp_path / "an"
+    assert run_cli("analyze", path, "--out", out) == 0
+    assert "activation dynamics: 31 activation states" in capsys.readouterr().out
+    s = json.loads((out / "summary.json").read_text())
+    a = s["activation_state"]
+    assert a["topic"] == f"{P}/activation_state" and a["samples"] == STEPS + 1
+    a0 = sim.rest_activations["LR"]
+    expected = drive["LR"] + (a0 - drive["LR"]) * np.exp(-(STEPS - PULSE_AT) * sim.dt / tau)
+    assert a["final"]["LR"] == pytest.approx(expected, abs=1e-9)
+    assert a0 < a["peak"]["LR"] < drive["LR"]  # it lags the drive
+    assert a["final"]["MR"] == pytest.approx(sim.rest_activations["MR"], abs=1e-12)
+    assert (out / "activations.png").stat().st_size > 5000
 
 
 def test_bag_tools_need_no_ros(tmp_path):
