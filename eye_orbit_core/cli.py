@@ -228,9 +228,14 @@ def _rom(args):
                     raise SystemExit(f"{name}: --{opt.replace('_', '-')} must be in (0, 1), got {getattr(args, opt)}")
             if args.ecsw_every < 1 or args.max_modes < 1:
                 raise SystemExit(f"{name}: --ecsw-every and --max-modes must be at least 1")
-            from .reduced.training_set import Design
-            design = Design(saccade_s=args.saccade_ms * 1e-3, random_sequences=args.random_sequences,
-                            random_s=args.random_ms * 1e-3)
+            from .reduced.training_set import Design, six_muscle_design
+            from .simulation import model_spec
+            six = model_spec(args.model)["obliques"]
+            saccade_ms = args.saccade_ms if args.saccade_ms is not None else (100.0 if six else 120.0)
+            random_ms = args.random_ms if args.random_ms is not None else (150.0 if six else 200.0)
+            design = (six_muscle_design if six else Design)(saccade_s=saccade_ms * 1e-3,
+                                                            random_sequences=args.random_sequences,
+                                                            random_s=random_ms * 1e-3)
             rom.train(args.model, args.parameter_set, args.out, store=args.store, design=design,
                       scheduler=args.scheduler, workers=args.workers, energy_tol=args.energy_tol,
                       max_modes=args.max_modes, ecsw_tol=args.ecsw_tol, ecsw_every=args.ecsw_every,
@@ -326,12 +331,15 @@ def build_parser():
     rt = rsub.add_parser("train", help="run the designed FE training set (Dask tasks) and fit a reduced model")
     rc = rsub.add_parser("check", help="held-out FE runs and the same with the ROM: errors, plots, pass/fail")
     rc.add_argument("file", help="a reduced model (.npz) that `eye-orbit rom train` wrote")
-    rt.add_argument("--model", default="coarse", choices=["coarse", "paper"], help="mesh preset")
+    rt.add_argument("--model", default="coarse", choices=["coarse", "paper", "coarse6", "paper6"],
+                    help="model preset (coarse6 / paper6: with the oblique cables, and the six-muscle training set)")
     rt.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
     rt.add_argument("--out", required=True, help="the reduced model file to write (.npz)")
-    rt.add_argument("--saccade-ms", type=float, default=120.0, help="time from one saccade to the next (default 120)")
+    rt.add_argument("--saccade-ms", type=float, default=None,
+                    help="time from one saccade to the next (default 120; 100 for a six-muscle model)")
     rt.add_argument("--random-sequences", type=int, default=2, help="band-limited random sequences (default 2)")
-    rt.add_argument("--random-ms", type=float, default=200.0, help="length of each random sequence (default 200)")
+    rt.add_argument("--random-ms", type=float, default=None,
+                    help="length of each random sequence (default 200; 150 for a six-muscle model)")
     rt.add_argument("--energy-tol", type=float, default=1e-9, help="POD: discarded energy fraction (default 1e-9)")
     rt.add_argument("--max-modes", type=int, default=120, help="POD: at most this many modes (default 120)")
     rt.add_argument("--ecsw-tol", type=float, default=1e-4, help="ECSW: relative fit tolerance (default 1e-4)")

@@ -13,6 +13,16 @@ activation space deliberately instead of by chance:
   random_knot_s, each knot the step activations of a random gaze inside the recti's reach plus
   an independent random offset per muscle (co-contraction and imbalance the planner never makes).
 
+A six-muscle model (the SO and IO cables) must span torsion too (`six_muscle_design`): the recti
+cases above with the obliques held at rest, plus cases where the SO/IO pair moves reciprocally as a
+planner keeping Listing's law uses it (`oblique_gain` > 0): looking down the SO rises and the IO
+falls, looking up the IO rises and the SO falls, by oblique_gain x the vertical agonist increment
+k; a saccade with a vertical component bursts the oblique agonist (SO moving down, IO moving up)
+and silences the other, like the recti pair. Holds at primary gaze with SO/IO increments of both
+signs (pure torsion), and the random sequences' knots take the same oblique rule before the
+per-muscle jitter. A case carries "oblique_gain" only when it is not zero, so the four-recti
+cases (and their store keys) are unchanged.
+
 The step activations come from a *ladder*: for each semi-axis the planner's static search
 (SaccadePlanner.step_activations, search=False) at a few targets walked outward until the recti
 cannot hold it (OutOfRange: the ladder ends there and records what was reached). Any other
@@ -62,6 +72,10 @@ class Design:
     random_reach: float = 0.8          # random knots' gaze: uniform in this fraction of the reach
     random_jitter: float = 0.1         # and each muscle's activation offset uniform in +-this
     seed: int = 1
+    # six-muscle models only (0 / empty: the obliques are held at their rest activations)
+    oblique_gain: float = 0.0          # SO/IO increment per vertical agonist increment (Listing-style)
+    listing_out_and_back: tuple = ()   # (direction, amplitude) out-and-back moving the obliques too
+    torsion_holds: tuple = ()          # SO increment (IO the opposite) of holds at primary gaze
 
     def __post_init__(self):
         if not self.ladder_deg or any(not 0 < a <= 45 for a in self.ladder_deg):
@@ -75,10 +89,48 @@ class Design:
         if not 0 < self.random_reach <= 1 or not 0 <= self.random_jitter <= 1 or not self.random_knot_s > 2 * EDGE:
             raise ValueError(f"random_reach must be in (0, 1], random_jitter in [0, 1] and random_knot_s > "
                              f"{2 * EDGE} s")
+        for d, a in self.listing_out_and_back:
+            unit(d)
+            if not 0 < a <= 45:
+                raise ValueError(f"saccade amplitude must be in (0, 45] deg, got {a}")
+        if not 0 <= self.oblique_gain <= 3:
+            raise ValueError(f"oblique_gain must be in [0, 3], got {self.oblique_gain}")
+        if (self.listing_out_and_back or self.torsion_holds) and not self.oblique_gain:
+            raise ValueError("listing_out_and_back and torsion_holds move the obliques: they need oblique_gain > 0")
+        if any(not -0.5 <= d <= 0.5 for d in self.torsion_holds):
+            raise ValueError(f"torsion_holds are SO activation increments in [-0.5, 0.5], got {self.torsion_holds}")
 
 
 def training_design():
     return Design()
+
+
+# the six-muscle design's SO/IO increment per vertical rectus increment: the Listing holds of
+# docs/obliques.md move SO and IO by 0.023-0.027 activation (14-15 mN, T ~ a F_max) at 10 deg
+# vertical, where the ladder's k is about 0.06; a little more than their 0.4 spans both sides
+OBLIQUE_GAIN = 0.5
+
+
+def six_muscle_design(saccade_s=0.100, random_sequences=2, random_s=0.150):
+    """The six-muscle models' set, about 1400 FE states (one coarse step costs about a second):
+    the recti ladder (obliques at rest), recti-only out-and-back saccades left and right, Listing-style
+    vertical and oblique ones (SO/IO reciprocal, both signs), one eccentric Listing-style saccade,
+    holds at primary gaze with SO/IO increments of both signs and at the diagonal corners, and random
+    sequences of all six muscles."""
+    return Design(out_and_back=(("left", 25.0), ("right", 20.0)),
+                  listing_out_and_back=(("up", 20.0), ("down", 20.0), ("up-left", 15.0)),
+                  eccentric=(((15.0, 10.0), (-10.0, -10.0)),), diagonal_holds_deg=20.0, saccade_s=saccade_s,
+                  random_sequences=random_sequences, random_s=random_s, seed=6, oblique_gain=OBLIQUE_GAIN,
+                  torsion_holds=(0.05, -0.05))
+
+
+def for_six_muscles(design):
+    """A (check) design for a six-muscle model: its out-and-back saccades move the obliques too
+    (Listing-style) and its random sequences take the oblique rule; nothing else changes."""
+    if design.oblique_gain:
+        return design
+    from dataclasses import replace
+    return replace(design, out_and_back=(), listing_out_and_back=design.out_and_back, oblique_gain=OBLIQUE_GAIN)
 
 
 CHECK_OUT_AND_BACK = (("angle:60", 17.0), ("angle:-160", 22.0))  # not one of the 8 directions
@@ -119,35 +171,45 @@ def ladder_cases(design):
 
 
 def trajectory_cases(design):
-    """The trajectory cases (unresolved) of a design, in a fixed order: out-and-back saccades,
-    random sequences, saccades between eccentric positions."""
+    """The trajectory cases (unresolved) of a design, in a fixed order: out-and-back saccades
+    (the recti's, then those moving the obliques too), random sequences, saccades between
+    eccentric positions."""
     cases = []
-    for d, a in design.out_and_back:
-        target = [float(x) for x in np.round(a * unit(d), 6)]
-        cases.append({"kind": "saccades", "label": f"{d} {a:g} deg and back", "start_deg": [0.0, 0.0],
-                      "saccades": [{"target_deg": target, "t0_s": LEAD},
-                                   {"target_deg": [0.0, 0.0], "t0_s": LEAD + design.saccade_s}],
-                      "duration_s": LEAD + 2 * design.saccade_s})
+    listing = {"oblique_gain": float(design.oblique_gain)} if design.oblique_gain else {}
+    for pairs, extra, tag in ((design.out_and_back, {}, ""), (design.listing_out_and_back, listing, ", obliques")):
+        for d, a in pairs:
+            target = [float(x) for x in np.round(a * unit(d), 6)]
+            cases.append({"kind": "saccades", "label": f"{d} {a:g} deg and back{tag}", "start_deg": [0.0, 0.0],
+                          "saccades": [{"target_deg": target, "t0_s": LEAD},
+                                       {"target_deg": [0.0, 0.0], "t0_s": LEAD + design.saccade_s}],
+                          "duration_s": LEAD + 2 * design.saccade_s, **extra})
     for k in range(design.random_sequences):
         cases.append({"kind": "random", "label": f"random {k}", "seed": int(design.seed * 1000 + k),
                       "knot_s": design.random_knot_s, "reach": design.random_reach, "jitter": design.random_jitter,
-                      "duration_s": design.random_s})
+                      "duration_s": design.random_s, **listing})
     for start, target in design.eccentric:
         cases.append({"kind": "saccades", "label": f"{list(start)} to {list(target)} deg",
                       "start_deg": [float(x) for x in start],
                       "saccades": [{"target_deg": [float(x) for x in target], "t0_s": LEAD}],
-                      "duration_s": LEAD + design.saccade_s})
+                      "duration_s": LEAD + design.saccade_s, **listing})
     return cases
 
 
 def hold_cases(design, ladder):
     """Static holds beyond the ladder's own (which are holds already): the diagonal corners."""
-    if not design.diagonal_holds_deg:
-        return []
-    a = design.diagonal_holds_deg
-    return [{"kind": "hold", "label": f"hold {yaw:g}, {pitch:g} deg", "gaze_deg": [yaw, pitch],
-             "activations": step_activations(ladder, (yaw, pitch))[0]}
-            for yaw in (a, -a) for pitch in (a, -a)]
+    out = []
+    if design.diagonal_holds_deg:
+        a, g = design.diagonal_holds_deg, design.oblique_gain
+        out += [{"kind": "hold", "label": f"hold {yaw:g}, {pitch:g} deg" + (", obliques" if g else ""),
+                 "gaze_deg": [yaw, pitch], "activations": step_activations(ladder, (yaw, pitch), g)[0]}
+                for yaw in (a, -a) for pitch in (a, -a)]
+    for d in design.torsion_holds:
+        acts = dict(ladder["rest"])
+        acts["SO"] = float(np.clip(acts["SO"] + d, 0.0, 1.0))
+        acts["IO"] = float(np.clip(acts["IO"] - d, 0.0, 1.0))
+        out.append({"kind": "hold", "label": f"hold primary, SO {d:+g}, IO {-d:+g}", "gaze_deg": [0.0, 0.0],
+                    "activations": acts})
+    return out
 
 
 def saccade_kinds(case):
@@ -171,10 +233,12 @@ def key(case, model_hash):
 
 
 # ---------------------------------------------------------------------- step activations
-def step_activations(ladder, gaze_deg):
+def step_activations(ladder, gaze_deg, oblique_gain=0.0):
     """Tonic activations for a (yaw, pitch) target from the ladder, and the target actually
     used (each component capped at its semi-axis' reach). ladder: {"rest": {m: a}, semi-axis:
-    {"targets_deg": [...], "k": [...], "agonist", "antagonist"}}."""
+    {"targets_deg": [...], "k": [...], "agonist", "antagonist"}}. oblique_gain > 0 (six muscles):
+    the vertical increment k also moves the obliques, SO + gain k / IO - gain k looking down and
+    the reverse looking up (floored at 0)."""
     acts = dict(ladder["rest"])
     used = []
     for value, (pos, neg) in zip(gaze_deg, (("left", "right"), ("down", "up"))):
@@ -191,15 +255,28 @@ def step_activations(ladder, gaze_deg):
         ag, ant = rung["agonist"], rung["antagonist"]
         acts[ag] = ladder["rest"][ag] + k
         acts[ant] = max(0.0, ladder["rest"][ant] - k)
+        if oblique_gain and pos == "down":
+            ob, ob_ant = oblique_pair(value > 0)
+            acts[ob] = min(1.0, ladder["rest"][ob] + oblique_gain * k)
+            acts[ob_ant] = max(0.0, ladder["rest"][ob_ant] - oblique_gain * k)
         used.append(float(np.sign(value) * amount))
     return acts, used
 
 
-def saccade_profile(start_acts, step_acts, start_deg, target_deg, t0, eye, muscles):
+def oblique_pair(down):
+    """(agonist, antagonist) oblique of a Listing-style vertical movement: SO looking or moving
+    down, IO up (the SO depresses and the IO elevates the abducted eye; each cancels the torsion
+    of the vertical rectus it works with)."""
+    return ("SO", "IO") if down else ("IO", "SO")
+
+
+def saccade_profile(start_acts, step_acts, start_deg, target_deg, t0, eye, muscles, oblique_gain=0.0):
     """The planner's pulse-step (search=False) from held `start_acts` to `step_acts`: each moving
     axis' agonist bursts to its step + BURST_GAIN (1 - exp(-A_axis / BURST_SCALE_DEG)), its
     antagonist is silent, for PULSE_FRACTION x the main-sequence duration of the whole amplitude,
-    then both slide to their steps with SLIDE_TAU; the other muscles hold."""
+    then both slide to their steps with SLIDE_TAU; the other muscles hold. oblique_gain > 0: a
+    vertical component bursts the oblique agonist too (oblique_pair; burst increment times the
+    gain) and silences the other oblique."""
     delta = np.asarray(target_deg, float) - np.asarray(start_deg, float)
     amplitude = float(np.hypot(*delta))
     pulse_s = PULSE_FRACTION * main_sequence_duration(amplitude)
@@ -215,6 +292,13 @@ def saccade_profile(start_acts, step_acts, start_deg, target_deg, t0, eye, muscl
         segs[ag] = PulseStep(start_acts[ag], t0, burst, t1, step_acts[ag], SLIDE_TAU)
         segs[ant] = PulseStep(start_acts[ant], t0, 0.0, t1, step_acts[ant], SLIDE_TAU)
         info["pairs"].append({"agonist": ag, "antagonist": ant, "pulse_activation": burst})
+        if oblique_gain and axis == 1:
+            ob, ob_ant = oblique_pair(delta[axis] > 0)
+            burst = float(min(1.0, step_acts[ob] + oblique_gain * BURST_GAIN
+                              * (1.0 - np.exp(-abs(delta[axis]) / BURST_SCALE_DEG))))
+            segs[ob] = PulseStep(start_acts[ob], t0, burst, t1, step_acts[ob], SLIDE_TAU)
+            segs[ob_ant] = PulseStep(start_acts[ob_ant], t0, 0.0, t1, step_acts[ob_ant], SLIDE_TAU)
+            info["pairs"].append({"agonist": ob, "antagonist": ob_ant, "pulse_activation": burst})
     return ActivationProfile(segs, info)
 
 
@@ -222,6 +306,10 @@ def resolve(case, ladder, eye, muscles):
     """The case with the activations it runs: "start_activations", and "profiles" (one per
     saccade, each starting from the activations the previous one had reached) or "knots"."""
     case = json.loads(json.dumps(case))
+    gain = case.get("oblique_gain", 0.0)
+    if gain and not {"SO", "IO"} <= set(muscles):
+        raise ValueError(f"case {case.get('label')!r} moves the obliques, but the model's muscles are "
+                         f"{', '.join(muscles)}")
     if case["kind"] == "random":
         rng = np.random.default_rng(case["seed"])
         n = int(np.ceil(case["duration_s"] / case["knot_s"])) + 1
@@ -231,20 +319,20 @@ def resolve(case, ladder, eye, muscles):
             yaw, pitch = rng.uniform(-1.0, 1.0, 2)
             yaw *= case["reach"] * ladder["left" if yaw > 0 else "right"]["targets_deg"][-1]
             pitch *= case["reach"] * ladder["down" if pitch > 0 else "up"]["targets_deg"][-1]
-            acts, used = step_activations(ladder, (yaw, pitch))
+            acts, used = step_activations(ladder, (yaw, pitch), gain)
             gaze.append(used)
             for m in muscles:
                 knots[m].append(float(np.clip(acts[m] + rng.uniform(-case["jitter"], case["jitter"]), 0.0, 1.0)))
         case.update(start_activations=dict(ladder["rest"]), knots=knots, knot_gaze_deg=gaze)
         return case
-    start, used = step_activations(ladder, case["start_deg"])
+    start, used = step_activations(ladder, case["start_deg"], gain)
     case["start_activations"], case["start_used_deg"] = start, used
     profiles, held, pos = [], start, used
     for k, s in enumerate(case["saccades"]):
-        acts, tgt = step_activations(ladder, s["target_deg"])
+        acts, tgt = step_activations(ladder, s["target_deg"], gain)
         if profiles:  # continue from where the previous profile's slide has got to
             held = ActivationProfile.from_dict(profiles[-1])(s["t0_s"])
-        prof = saccade_profile(held, acts, pos, tgt, s["t0_s"], eye, muscles)
+        prof = saccade_profile(held, acts, pos, tgt, s["t0_s"], eye, muscles, gain)
         s["target_used_deg"] = tgt
         s["capped"] = bool(not np.allclose(tgt, s["target_deg"]))
         profiles.append(prof.to_dict())
