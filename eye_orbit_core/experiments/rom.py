@@ -324,7 +324,8 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
     t_fit = time.perf_counter()
     try:
         rom = reduced.train(sim.model.problem, states, sim.rest_state, energy_tol=energy_tol, max_modes=max_modes,
-                            ecsw_tol=ecsw_tol, ecsw_states=ecsw_pick, metadata=meta, stretch_regions=sim.muscles,
+                            ecsw_tol=ecsw_tol, ecsw_states=ecsw_pick, metadata=meta,
+                            stretch_regions=sim.model.meshed_muscles,
                             stretch_tol=stretch_tol, activations=acts, progress=bar,
                             sections=_sections(sim, acts), section_tol=section_tol)
     finally:
@@ -345,11 +346,12 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
 
 def _sections(sim, activations):
     """What reduced.train needs to fit each muscle's section weights: its elements, the distal
-    nodes its tension is measured before, and its w_a in each training state."""
+    nodes its tension is measured before, and its w_a in each training state. Meshed muscles only:
+    a cable's tension is exact in the reduced state (it acts on the globe body)."""
     from ..reduced.outputs import region_elements
     m = sim.model
     return {k: (region_elements(m.problem, k), m._distal[k], [m.w_a(k, activations=a) for a in activations])
-            for k in sim.muscles}
+            for k in m.meshed_muscles}
 
 
 def _stored(cases, store, hashes):
@@ -412,11 +414,13 @@ def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=No
         raise RomError(f"eye-orbit rom check: {rom_file} has no model / parameter_set / step_ladder in its metadata "
                        "(not written by `eye-orbit rom train`)")
     design = design or ts.check_design()
+    muscles = list(ladder["rest"])
+    if {"SO", "IO"} <= set(muscles):  # a six-muscle model: the held-out saccades move the obliques too
+        design = ts.for_six_muscles(design)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     store = Path(store or out_dir / "trajectories")
     sha = file_sha256(rom_file)
-    muscles = list(ladder["rest"])
     cases = [ts.resolve(c, ladder, "left", muscles) for c in ts.trajectory_cases(design)]
     trained = {json.dumps(t.get("profiles") or t.get("knots"), sort_keys=True) for t in meta.get("training", [])}
     for c in cases:

@@ -21,15 +21,11 @@ ENVELOPE_MARGIN = 0.1  # of a trained range, on either side, before a state coun
 
 def shipped_path(model_name):
     """The reduced model shipped for a model preset (FileNotFoundError naming the fix if none)."""
-    from ..simulation import model_spec
     path = Path(str(ROM_DIR / f"{model_name}.npz"))
     if not path.is_file():
-        if model_spec(model_name)["obliques"]:
-            raise FileNotFoundError(f"no reduced model is shipped for the six-muscle model {model_name!r}, and "
-                                    "`eye-orbit rom train` takes the four-recti presets only so far: use backend fe")
         raise FileNotFoundError(f"no reduced model is shipped for model {model_name!r} ({path}); "
                                 f"train one with `eye-orbit rom train --model {model_name} --out FILE` "
-                                "and pass it as rom=FILE")
+                                "and pass it as rom=FILE, or use backend fe")
     return path
 
 
@@ -77,14 +73,18 @@ class ReducedEye:
         # of the tangent's cost, the same Newton iterations on the eye (docs/rom.md, online cost)
         rp.volume_hessian = False
         pb = model.problem
-        # tensions from the trained section weights where the file has them, else exact
-        self.section = {m: rom.section_for(rp, m, region_elements(pb, m), model._distal[m]) for m in model.muscles}
-        self.stretch = {m: rom.stretch_for(rp, m) for m in model.muscles if m in rom.stretch}
+        # tensions from the trained section weights where the file has them, else exact; the
+        # oblique cables act on the globe body, which the reduced state holds exactly: their
+        # tension, length and line of action are the FE's functions of the body's pose and velocity
+        meshed = list(model.meshed_muscles)
+        self.section = {m: rom.section_for(rp, m, region_elements(pb, m), model._distal[m]) for m in meshed}
+        self.stretch = {m: rom.stretch_for(rp, m) for m in meshed if m in rom.stretch}
         # muscles without trained stretch weights: their exact length from their own nodes
         self._length_lift = {m: Lift(pb, rp.Vn, rp.u_rest, np.unique(model._muscle_asm[m].tets))
-                             for m in model.muscles if m not in self.stretch}
-        self._distal = Lift(pb, rp.Vn, rp.u_rest, np.concatenate([model._distal[m] for m in model.muscles]))
-        self._distal_split = np.cumsum([len(model._distal[m]) for m in model.muscles])[:-1]
+                             for m in meshed if m not in self.stretch}
+        self._distal = Lift(pb, rp.Vn, rp.u_rest, np.concatenate([model._distal[m] for m in meshed]))
+        self._distal_split = np.cumsum([len(model._distal[m]) for m in meshed])[:-1]
+        self._meshed = meshed
         env = rom.metadata.get("envelope") or {}
         self.envelope = {k: np.asarray(v, float) for k, v in env.items() if k in ("q_min", "q_max")}
         self.activation_range = {k: env[k] for k in ("activation_min", "activation_max") if k in env}
@@ -110,13 +110,22 @@ class ReducedEye:
     # ------------------------------------------------------------------ outputs
     def muscle_forces(self, state, activations=None):
         m = self.model
-        return {k: -self.section[k](state, m.w_a(k, activations=activations)) for k in m.muscles}
+        out = {k: -self.section[k](state, m.w_a(k, activations=activations)) for k in self._meshed}
+        if m.cables:
+            bs, d = state.bodies[0], self.problem.body_dof0[0]
+            for k, c in m.cables.items():
+                ell, g, _ = c.length_derivatives(bs.c, bs.R)
+                T = c.law.tension(ell, float(g @ state.v[d:d + 6]), m.w_a(k, activations=activations))[0]
+                out[k] = T * c.line_of_action(bs.c, bs.R)[1]
+        return {k: out[k] for k in m.muscles}
 
     def muscle_lengths(self, state):
         m = self.model
         out = {}
         for k in m.muscles:
-            if k in self.stretch:
+            if k in m.cables:
+                out[k] = float(m.cables[k].length(state.bodies[0].c, state.bodies[0].R))
+            elif k in self.stretch:
                 out[k] = float(m.path_length0[k] * self.stretch[k](state))
             else:
                 lift = self._length_lift[k]
@@ -129,7 +138,10 @@ class ReducedEye:
         """{muscle: current centroid of its globe-wrapping part} (where its tension acts)."""
         u, _ = self._distal(state, dynamic=False)
         x = self.model.mesh.nodes[self._distal.nodes] + u
-        return {k: p.mean(axis=0) for k, p in zip(self.model.muscles, np.split(x, self._distal_split))}
+        out = {k: p.mean(axis=0) for k, p in zip(self._meshed, np.split(x, self._distal_split))}
+        bs = state.bodies[0]
+        out.update({k: c.line_of_action(bs.c, bs.R)[0] for k, c in self.model.cables.items()})
+        return {k: out[k] for k in self.model.muscles}
 
     # ------------------------------------------------------------------ envelope
     def envelope_warnings(self, state, activations):
