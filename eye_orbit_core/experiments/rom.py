@@ -260,11 +260,11 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
     store (for a run that has to be stopped; the metadata lists the cases used)."""
     from .. import reduced
     from ..simulation import Simulation
-    design = design or ts.training_design()
     store = Path(store or default_store(out))
     t_start = time.perf_counter()
     log(f"eye-orbit rom train: model {model}, parameter set {parameter_set}, left eye; store {store}")
     sim = Simulation(model, parameter_set, eye="left")
+    design = design or (ts.six_muscle_design() if sim.model.cables else ts.training_design())
     hashes = model_hashes(sim)
     cluster = Cluster(scheduler, workers, client)
     try:
