@@ -22,6 +22,10 @@ from . import material_kernels as mk
 from .rigid import hat
 
 
+def _exp(x):
+    return math.exp(x) if x < 709.0 else math.inf
+
+
 @dataclass(frozen=True)
 class CableLaw:
     """Tension of a muscle-tendon line: rigid tendon of length tendon_length (m) in series with
@@ -95,7 +99,9 @@ class CableLaw:
         K = (1 - w0) / lam ** 2 + w0 / 3 * (1 / lam ** 2 + 2 * lam)
         dK = -2 * (1 - w0) / lam ** 3 + w0 / 3 * (2 - 2 / lam ** 3)
         d2K = 6 / lam ** 4 * (1 - w0 + w0 / 3)
-        eI, eK = math.exp(a * (I - 1)), math.exp(b * (K - 1))
+        # a Newton trial far out (a wild stretch) overflows exp: inf, so the solver sees a
+        # non-finite residual and cuts the step, as for an inverted element
+        eI, eK = _exp(a * (I - 1)), _exp(b * (K - 1))
         q = 0.25 * self.mu
         return (q * ((eI - 1) / a + (eK - 1) / b), q * (eI * dI + eK * dK),
                 q * (eI * (a * dI * dI + d2I) + eK * (b * dK * dK + d2K)))

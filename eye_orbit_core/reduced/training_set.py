@@ -116,9 +116,10 @@ def six_muscle_design(saccade_s=0.100, random_sequences=2, random_s=0.150):
     the recti ladder (obliques at rest), recti-only out-and-back saccades left and right, Listing-style
     vertical and oblique ones (SO/IO reciprocal, both signs), one eccentric Listing-style saccade,
     holds at primary gaze with SO/IO increments of both signs and at the diagonal corners, and random
-    sequences of all six muscles."""
+    sequences of all six muscles. Down 15 deg, not 20: on coarse6 the FE of down 20 deg and back
+    (SO with the IR) inverted an element 5 ms into the return (docs/rom.md)."""
     return Design(out_and_back=(("left", 25.0), ("right", 20.0)),
-                  listing_out_and_back=(("up", 20.0), ("down", 20.0), ("up-left", 15.0)),
+                  listing_out_and_back=(("up", 20.0), ("down", 15.0), ("up-left", 15.0)),
                   eccentric=(((15.0, 10.0), (-10.0, -10.0)),), diagonal_holds_deg=20.0, saccade_s=saccade_s,
                   random_sequences=random_sequences, random_s=random_s, seed=6, oblique_gain=OBLIQUE_GAIN,
                   torsion_holds=(0.05, -0.05))
