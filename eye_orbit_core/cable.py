@@ -294,7 +294,13 @@ class MuscleCable:
     def load(self, t, c, R, v=None, want_tangent=True):
         """The cable's CableLoad at time t, body state (c, R) and body velocity v = (centre
         velocity, body-frame angular velocity) (None: at rest)."""
-        ell, g, K = self.length_derivatives(c, R)
+        try:
+            ell, g, K = self.length_derivatives(c, R)
+        except ValueError:
+            # a Newton trial far out (the last pulley inside the globe) has no path: a non-finite
+            # load, which the line search rejects like an inverted element
+            nan = np.full((6, 6), np.nan)
+            return CableLoad(nan[0], nan if want_tangent else None, nan if want_tangent else None, np.nan, np.nan)
         v = np.zeros(6) if v is None else np.asarray(v, float)
         rate = float(g @ v)
         T, dT_dl, dT_drate, energy = self.law.tension(ell, rate, self.activation(t))
