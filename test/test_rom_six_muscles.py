@@ -86,6 +86,24 @@ def test_oblique_cases_need_the_obliques_and_the_four_recti_keys_stay():
     assert keys == ["hold-a5a9b0cf1cfe", "saccades-01031f015061"]
 
 
+def test_a_wild_newton_trial_of_a_cable_is_non_finite_not_an_exception():
+    """Training runs step the FE through bursts whose Newton trials can be far out; the line
+    search rejects a non-finite residual and halves, but an exception ended the run. A cable at a
+    trial that puts its last pulley inside the globe, or that stretches it past the passive
+    exponential's range, gives a non-finite load; a sane pose stays finite."""
+    from eye_orbit_core import config
+    from eye_orbit_core.simulation import build_model
+    _, _, m = build_model("coarse6", config.load("calibrated"), "left")
+    io, so = m.cables["IO"], m.cables["SO"]
+    towards = (io.last_pulley - io.centre) / np.linalg.norm(io.last_pulley - io.centre)
+    load = io.load(0.0, 5e-3 * towards, np.eye(3))  # the pulley 10.3 mm from the centre, r = 12 mm
+    assert not np.isfinite(load.force).any() and not np.isfinite(load.stiffness).any()
+    assert np.isfinite(so.law.tension(3.0 * so.reference_length)[0])  # large, still finite
+    assert so.law.tension(8.0 * so.reference_length)[0] == np.inf  # the exponential overflows: inf
+    ok = io.load(0.0, np.zeros(3), np.eye(3))
+    assert np.isfinite(ok.force).all() and np.isfinite(ok.stiffness).all()
+
+
 # ------------------------------------------------------------------ the shipped file
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="no coarse6 reduced model shipped")
 def test_the_shipped_coarse6_rom_loads_with_the_six_muscle_models_hash():
