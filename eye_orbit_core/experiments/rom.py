@@ -123,7 +123,14 @@ def _trajectory(sim, case, keep_states):
     t0 = time.perf_counter()
     start = sched.start
     if any(abs(start[m] - sim.rest_activations[m]) > 1e-12 for m in sim.muscles):
-        first = _hold(sim, start)
+        try:
+            first = _hold(sim, start)
+        except ConvergenceError as e:  # no start, no run: listed as stopped at 0 with no steps
+            return {"t": np.zeros(0), "fick": np.zeros((0, 3)), "tension": np.zeros((0, len(sim.muscles))),
+                    "activation": np.zeros((0, len(sim.muscles))), "iterations": np.zeros(0, int),
+                    "states": [] if keep_states else None, "wall_time_s": time.perf_counter() - t0,
+                    "stopped": {"t_s": 0.0, "reason": f"the start hold did not converge: {e}"},
+                    "envelope_warnings": []}
     else:
         sim.reset()
         first = sim.state.copy()
@@ -374,7 +381,7 @@ def _ladder_meta(ladder):
 def _case_record(case, result):
     """A training case as the metadata lists it: what ran (its description and activations)."""
     rec = {k: v for k, v in case.items()}
-    rec["steps"] = int(len(result["t"]) - 1) if "t" in result else 0
+    rec["steps"] = max(0, int(len(result["t"]) - 1)) if "t" in result else 0
     rec["stopped"] = result.get("stopped")
     rec["wall_time_s"] = result.get("case_wall_time_s")
     rec["used"] = True
@@ -466,10 +473,14 @@ def compare(fe, ro, muscles, out_dir):
         if c["kind"] == "hold":
             statics[c["label"]] = (c, f, r)
             continue
-        entry = {"label": c["label"], "fe_steps": int(len(f["t"]) - 1), "rom_steps": int(len(r["t"]) - 1),
+        entry = {"label": c["label"], "fe_steps": max(0, int(len(f["t"]) - 1)),
+                 "rom_steps": max(0, int(len(r["t"]) - 1)),
                  "fe_stopped": f["stopped"], "rom_stopped": r["stopped"],
                  "rom_envelope_warnings": sorted(set(r.get("envelope_warnings", [])))}
         n = min(len(f["t"]), len(r["t"]))
+        if n == 0:  # a run that could not start (its start hold failed): nothing to compare
+            per_case.append(entry)
+            continue
         dg = np.degrees(np.linalg.norm(r["fick"][:n, :2] - f["fick"][:n, :2], axis=1))
         peak = np.max(f["tension"], axis=0)
         dt = np.abs(r["tension"][:n] - f["tension"][:n]) / peak * 100.0
