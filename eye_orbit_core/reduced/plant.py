@@ -50,6 +50,18 @@ class ReducedStaticSolver(StaticSolver):
     def _predict(self, trial, t):
         pass
 
+    def solve(self, *args, **kwargs):
+        """The static solve with the full tangent (the groups' volume Hessians too): the stepper
+        leaves them out (the mass dominates its tangent), but without them the static Newton
+        converges only linearly (a 25 deg hold of coarse6 at 40 modes stalled at 8e-8 against a
+        tolerance of 1.7e-9 after 40 iterations; with them it converges)."""
+        pb = self.problem
+        kept, pb.volume_hessian = pb.volume_hessian, True
+        try:
+            return super().solve(*args, **kwargs)
+        finally:
+            pb.volume_hessian = kept
+
 
 class ReducedEye:
     """A ReducedModel serving one eye of an EyeModel whose FE model hash is `model_hash` (the
