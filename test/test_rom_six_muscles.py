@@ -149,19 +149,21 @@ def _six_muscle_steps(rest):
 @pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="no coarse6 reduced model shipped")
 def test_shipped_coarse6_rom_follows_the_fe_and_rests_with_its_torsion():
-    """The default backend on coarse6 is the shipped ROM. Its rest is the six-muscle FE rest
+    """Backend rom on coarse6 without a file is the shipped ROM. Its rest is the six-muscle FE rest
     (torsion below 0.01 deg, as the FE's); on held-out steps moving all six muscles its gaze
     (yaw, pitch and torsion) stays within 10 % of the FE's motion (the bound of the four-recti
     test in test_rom_backend.py)."""
     from eye_orbit_core.simulation import Simulation
-    rom = Simulation("coarse6")
+    rom = Simulation("coarse6", backend="rom")
     assert rom.describe()["backend"] == "rom" and rom.describe()["rom_file"] == str(SHIPPED)
     fe = Simulation("coarse6", backend="fe")
     fe_rest, rom_rest = np.degrees(fe.outputs()["fick"]), np.degrees(rom.outputs()["fick"])
     assert abs(fe_rest[2]) < 0.01 and abs(rom_rest[2]) < 0.01, (fe_rest, rom_rest)
     assert np.abs(rom_rest - fe_rest).max() < 0.005
-    for m in SIX:
-        assert rom.outputs()["muscle_tension"][m] == pytest.approx(fe.outputs()["muscle_tension"][m], rel=1e-3)
+    for m in SIX:  # the check's rest-tension target, 1 % (trained section weights for the recti; measured 0.1 %)
+        assert rom.outputs()["muscle_tension"][m] == pytest.approx(fe.outputs()["muscle_tension"][m], rel=1e-2)
+    for m in ("SO", "IO"):  # a cable's tension is its law at the exact globe state: the FE's own
+        assert rom.outputs()["muscle_tension"][m] == pytest.approx(fe.outputs()["muscle_tension"][m], rel=1e-9)
     acts = _six_muscle_steps(fe.rest_activations)
     fe_g, rom_g = [], []
     for a in acts:
@@ -175,3 +177,27 @@ def test_shipped_coarse6_rom_follows_the_fe_and_rests_with_its_torsion():
     assert abs(fe_g[-1, 2]) > 0.1 and motion > 1.0, fe_g[-1]  # the sequence turns the eye, torsion too
     assert err < 0.1 * motion, (err, motion, fe_g[-1], rom_g[-1])
     assert not rom.envelope_warnings()
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="no coarse6 reduced model shipped")
+def test_node_on_coarse6_with_the_default_backend_runs_the_shipped_rom():
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from eye_orbit_ros.eye_dynamics import EyeDynamics
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=96)
+    node = None
+    try:
+        node = EyeDynamics(autostart=False, context=ctx, parameter_overrides=[Parameter("model", value="coarse6")])
+        d = node.sim.describe()
+        assert d["backend"] == "rom" and d["rom_file"] == str(SHIPPED) and d["muscles"] == SIX
+        ok, msg = node.runner.step()
+        assert ok, msg
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.shutdown(context=ctx)
