@@ -331,7 +331,7 @@ def build_parser():
     rt = rsub.add_parser("train", help="run the designed FE training set (Dask tasks) and fit a reduced model")
     rc = rsub.add_parser("check", help="held-out FE runs and the same with the ROM: errors, plots, pass/fail")
     rc.add_argument("file", help="a reduced model (.npz) that `eye-orbit rom train` wrote")
-    rt.add_argument("--model", default="coarse", choices=["coarse", "paper", "coarse6", "paper6"],
+    rt.add_argument("--model", default="coarse", choices=MODELS,
                     help="model preset (coarse6 / paper6: with the oblique cables, and the six-muscle training set)")
     rt.add_argument("--parameter-set", default="calibrated", help="calibrated, seed, or a YAML path")
     rt.add_argument("--out", required=True, help="the reduced model file to write (.npz)")
