@@ -123,7 +123,14 @@ def _trajectory(sim, case, keep_states):
     t0 = time.perf_counter()
     start = sched.start
     if any(abs(start[m] - sim.rest_activations[m]) > 1e-12 for m in sim.muscles):
-        first = _hold(sim, start)
+        try:
+            first = _hold(sim, start)
+        except ConvergenceError as e:  # no start, no run: listed as stopped at 0 with no steps
+            return {"t": np.zeros(0), "fick": np.zeros((0, 3)), "tension": np.zeros((0, len(sim.muscles))),
+                    "activation": np.zeros((0, len(sim.muscles))), "iterations": np.zeros(0, int),
+                    "states": [] if keep_states else None, "wall_time_s": time.perf_counter() - t0,
+                    "stopped": {"t_s": 0.0, "reason": f"the start hold did not converge: {e}"},
+                    "envelope_warnings": []}
     else:
         sim.reset()
         first = sim.state.copy()
@@ -260,11 +267,11 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
     store (for a run that has to be stopped; the metadata lists the cases used)."""
     from .. import reduced
     from ..simulation import Simulation
-    design = design or ts.training_design()
     store = Path(store or default_store(out))
     t_start = time.perf_counter()
     log(f"eye-orbit rom train: model {model}, parameter set {parameter_set}, left eye; store {store}")
     sim = Simulation(model, parameter_set, eye="left")
+    design = design or (ts.six_muscle_design() if sim.model.cables else ts.training_design())
     hashes = model_hashes(sim)
     cluster = Cluster(scheduler, workers, client)
     try:
@@ -324,7 +331,8 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
     t_fit = time.perf_counter()
     try:
         rom = reduced.train(sim.model.problem, states, sim.rest_state, energy_tol=energy_tol, max_modes=max_modes,
-                            ecsw_tol=ecsw_tol, ecsw_states=ecsw_pick, metadata=meta, stretch_regions=sim.muscles,
+                            ecsw_tol=ecsw_tol, ecsw_states=ecsw_pick, metadata=meta,
+                            stretch_regions=sim.model.meshed_muscles,
                             stretch_tol=stretch_tol, activations=acts, progress=bar,
                             sections=_sections(sim, acts), section_tol=section_tol)
     finally:
@@ -345,11 +353,12 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
 
 def _sections(sim, activations):
     """What reduced.train needs to fit each muscle's section weights: its elements, the distal
-    nodes its tension is measured before, and its w_a in each training state."""
+    nodes its tension is measured before, and its w_a in each training state. Meshed muscles only:
+    a cable's tension is exact in the reduced state (it acts on the globe body)."""
     from ..reduced.outputs import region_elements
     m = sim.model
     return {k: (region_elements(m.problem, k), m._distal[k], [m.w_a(k, activations=a) for a in activations])
-            for k in sim.muscles}
+            for k in m.meshed_muscles}
 
 
 def _stored(cases, store, hashes):
@@ -372,7 +381,7 @@ def _ladder_meta(ladder):
 def _case_record(case, result):
     """A training case as the metadata lists it: what ran (its description and activations)."""
     rec = {k: v for k, v in case.items()}
-    rec["steps"] = int(len(result["t"]) - 1) if "t" in result else 0
+    rec["steps"] = max(0, int(len(result["t"]) - 1)) if "t" in result else 0
     rec["stopped"] = result.get("stopped")
     rec["wall_time_s"] = result.get("case_wall_time_s")
     rec["used"] = True
@@ -412,11 +421,13 @@ def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=No
         raise RomError(f"eye-orbit rom check: {rom_file} has no model / parameter_set / step_ladder in its metadata "
                        "(not written by `eye-orbit rom train`)")
     design = design or ts.check_design()
+    muscles = list(ladder["rest"])
+    if {"SO", "IO"} <= set(muscles):  # a six-muscle model: the held-out saccades move the obliques too
+        design = ts.for_six_muscles(design)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     store = Path(store or out_dir / "trajectories")
     sha = file_sha256(rom_file)
-    muscles = list(ladder["rest"])
     cases = [ts.resolve(c, ladder, "left", muscles) for c in ts.trajectory_cases(design)]
     trained = {json.dumps(t.get("profiles") or t.get("knots"), sort_keys=True) for t in meta.get("training", [])}
     for c in cases:
@@ -462,10 +473,14 @@ def compare(fe, ro, muscles, out_dir):
         if c["kind"] == "hold":
             statics[c["label"]] = (c, f, r)
             continue
-        entry = {"label": c["label"], "fe_steps": int(len(f["t"]) - 1), "rom_steps": int(len(r["t"]) - 1),
+        entry = {"label": c["label"], "fe_steps": max(0, int(len(f["t"]) - 1)),
+                 "rom_steps": max(0, int(len(r["t"]) - 1)),
                  "fe_stopped": f["stopped"], "rom_stopped": r["stopped"],
                  "rom_envelope_warnings": sorted(set(r.get("envelope_warnings", [])))}
         n = min(len(f["t"]), len(r["t"]))
+        if n == 0:  # a run that could not start (its start hold failed): nothing to compare
+            per_case.append(entry)
+            continue
         dg = np.degrees(np.linalg.norm(r["fick"][:n, :2] - f["fick"][:n, :2], axis=1))
         peak = np.max(f["tension"], axis=0)
         dt = np.abs(r["tension"][:n] - f["tension"][:n]) / peak * 100.0
