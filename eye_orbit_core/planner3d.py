@@ -29,7 +29,9 @@ pulse-step: from the held start to the target's step; every pair whose increment
 """
 import numpy as np
 
+from .equilibrium import ramp
 from .gaze import fick_angles
+from .integrators import ConvergenceError, NewtonSettings
 from .listing import torsion
 from .saccade import (STOP_FRACTION, ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, direction_vector,
                       main_sequence_duration)
@@ -81,6 +83,33 @@ class ListingPlanner(SaccadePlanner):
         """(yaw, pitch, Listing torsion) in rad of a state of the eye."""
         R = state.bodies[0].R
         return np.array([*fick_angles(R)[:2], torsion(R)])
+
+    def static_state(self, activations):
+        """SaccadePlanner.static_state, walked in more pseudo-time steps when the walk from the
+        last equilibrium fails (a long walk between far targets can take Newton out of the
+        orbit: a cable's pulley inside the globe), then from rest."""
+        try:
+            return super().static_state(activations)
+        except (ConvergenceError, ValueError):
+            pass
+        sim = self.sim
+        starts = [self._last_static] if self._last_static else []
+        for start in starts + [(sim.rest_activations, sim.rest_state)]:
+            s = start[1].copy()
+            s.t = 0.0
+            solver = sim.static_solver(NewtonSettings(max_iterations=40, shift_indefinite=True,
+                                                      reuse_tangent=getattr(sim, "backend", "fe") == "rom",
+                                                      reuse_ratio=0.5))
+            try:
+                with sim.model.driven_by(ramp(start[0], activations)):
+                    s = solver.solve(s, 1.0, steps=8)
+            except (ConvergenceError, ValueError):
+                continue
+            self.static_solves += 1
+            self._solved()
+            self._last_static = (dict(activations), s)
+            return s
+        raise ConvergenceError(f"no static equilibrium found for activations {activations}")
 
     def _evaluate(self, k):
         s = self.static_state(self.increments_to_activations(k))
@@ -152,7 +181,6 @@ class ListingPlanner(SaccadePlanner):
             J += np.outer(r_new - r - J @ ds, ds) / (ds @ ds)
             k, r, fresh = k_new, r_new, False
         self._k[key] = k.copy()
-        s = s.copy()
         self._static[key] = s
         return k.copy(), self.increments_to_activations(k)
 
@@ -190,7 +218,7 @@ class ListingPlanner(SaccadePlanner):
     def static_of(self, target_deg):
         """The static equilibrium of a planned step (after step())."""
         self.step(target_deg)
-        return self._static[self._key(target_deg)].copy()
+        return self._static[self._key(target_deg)].copy()  # static_state returns a fresh state
 
     # ------------------------------------------------------------------ dynamics
     def plan(self, amplitude_deg, direction, start_deg=0.0, t0=0.0):

@@ -8,9 +8,11 @@ profile's activations for that time, so it keeps step with the physics at any re
 Targets come as parameters (a list planned at start, played from the first tick) or live on
 `~/gaze_target` (geometry_msgs/Vector3Stamped, a line-of-sight direction in the orbit frame):
 each live target is planned, in a worker thread while the ticks go on, from the eye's current
-position (its ~/joint_states) and starts at the first tick after its plan is ready. A shift with
-both a horizontal and a vertical part is the superposition of the two one-axis plans (the
-horizontal recti from one, the vertical from the other). A bad target (zero, not finite, behind
+position (its ~/joint_states) and starts at the first tick after its plan is ready. With the four
+recti a shift with both a horizontal and a vertical part is the superposition of the two one-axis
+plans (the horizontal recti from one, the vertical from the other). With six muscles (the
+obliques) every gaze shift is one plan of the 3-D planner (eye_orbit_core.planner3d.ListingPlanner:
+all six muscles, ending on Listing's plane). A bad target (zero, not finite, behind
 the eye, or in another frame) is logged as an error and dropped; one out of the recti's reach is
 clipped to the reach the planner found (per axis, with a warning) and planned again.
 
@@ -18,8 +20,10 @@ Parameters: model, parameter_set, backend, rom, eye (the node's; the planner ste
 model), eyes (several eyes driven with conjugate targets, one model and planner each; default
 [eye]), mode (pulse_step | paper_ramp | live: no parameter targets, live ones only), axis
 (horizontal | vertical), targets_deg (positions along the axis, +left / +down, 0 = primary;
-the default [-10] looks 10 deg right; docs/validation.md), or amplitude_deg + direction for one
-saccade (used when targets_deg is empty), start_delay and interval (s of simulated time, counted
+the default [-10] looks 10 deg right; docs/validation.md), gaze_targets_deg ((yaw, pitch) gaze
+positions as a flat list [yaw1, pitch1, yaw2, pitch2, ...], deg; unset by default; when set it
+replaces targets_deg and axis, for any model), or amplitude_deg + direction for one saccade
+(used when targets_deg is empty), start_delay and interval (s of simulated time, counted
 from the first tick the generator sees), repeat, topic and joint_states_topic (`{eye}` is
 replaced by each eye's name), burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search.
 
@@ -41,13 +45,16 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from eye_orbit_core.planner3d import ListingPlanner
 from eye_orbit_core.progress import log_reporter
 from eye_orbit_core.saccade import (BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, ActivationProfile, OutOfRange, PulseStep,
                                     SaccadePlanner, agonist_antagonist, hold, paper_ramp)
@@ -143,18 +150,43 @@ class Eye:
         return self.sequence(t)
 
 
-def plan_gaze_shift(planner, start, target):
+def uses_listing_planner(sim):
+    """Six muscles (the obliques): gaze shifts are planned in 3-D on Listing's plane."""
+    return {"SO", "IO"} <= set(sim.muscles)
+
+
+def gaze_pairs(values):
+    """The gaze_targets_deg parameter, a flat [yaw1, pitch1, yaw2, pitch2, ...] (deg), as
+    [(yaw, pitch)]; raises ValueError naming the problem (odd length, not finite)."""
+    values = [float(v) for v in values]
+    if len(values) % 2:
+        raise ValueError(f"parameter gaze_targets_deg holds (yaw, pitch) pairs as a flat list [yaw1, pitch1, "
+                         f"yaw2, pitch2, ...]; got {len(values)} values, an odd number")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"parameter gaze_targets_deg must be finite, got {values}")
+    return list(zip(values[::2], values[1::2]))
+
+
+def plan_gaze_shift(planner, start, target, t0=0.0):
     """The moving muscles of a gaze shift from `start` to `target` ((yaw, pitch) deg) for one
-    eye, from t = 0: one planner plan per axis that moves by MIN_SHIFT_DEG or more, its agonist's
-    and antagonist's segments taken from it. Returns ({muscle: PulseStep}, info), or None when
-    nothing moves."""
+    eye, from t0. A ListingPlanner (six muscles): its one 3-D plan, all six muscles. Else one
+    planner plan per axis that moves by MIN_SHIFT_DEG or more, its agonist's and antagonist's
+    segments taken from it. Returns ({muscle: PulseStep}, info), or None when nothing moves."""
+    if all(abs(b - a) < MIN_SHIFT_DEG for a, b in zip(start, target)):
+        return None
+    if isinstance(planner, ListingPlanner):
+        # an axis that moves by less than MIN_SHIFT_DEG keeps its start (as the four-recti path holds it)
+        goal = tuple(b if abs(b - a) >= MIN_SHIFT_DEG else a for a, b in zip(start, target))
+        prof = planner.plan_shift(start, goal, t0=t0)
+        return dict(prof.segments), {"kind": "gaze_shift", "start_deg": list(start), "target_deg": list(goal),
+                                     "plans": [prof.info]}
     moving, plans = {}, []
     for axis, (a, b) in enumerate(zip(start, target)):
         shift = b - a
         if abs(shift) < MIN_SHIFT_DEG:
             continue
         direction = ("left" if shift > 0 else "right") if axis == 0 else ("down" if shift > 0 else "up")
-        prof = planner.plan(abs(shift), direction, start_deg=a, t0=0.0)
+        prof = planner.plan(abs(shift), direction, start_deg=a, t0=t0)
         moving.update({m: prof.segments[m] for m in agonist_antagonist(direction, planner.sim.eye)})
         plans.append(prof.info)
     if not plans:
@@ -190,6 +222,9 @@ class SaccadeGenerator(Node):
         d("axis", "horizontal", ParameterDescriptor(description="horizontal | vertical", read_only=True))
         d("targets_deg", [-10.0], ParameterDescriptor(description="gaze positions along the axis, "
                                                                         "+left/+down", read_only=True))
+        d("gaze_targets_deg", Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
+            description="(yaw, pitch) gaze positions, deg (+left/+down), as a flat list [yaw1, pitch1, yaw2, "
+                        "pitch2, ...]; when set it replaces targets_deg and axis", read_only=True))
         d("amplitude_deg", 14.0, _range(0.5, 40.0, "one saccade when targets_deg is empty"))
         d("direction", "", ParameterDescriptor(description="left | right | up | down (default: toward the nose)"))
         d("start_delay", 0.05, _range(0.0, 60.0, "s of simulated time before the first saccade"))
@@ -212,6 +247,10 @@ class SaccadeGenerator(Node):
              ("model", "parameter_set", "backend", "rom", "eye", "eyes", "mode", "axis", "targets_deg",
               "amplitude_deg", "direction", "start_delay", "interval", "repeat", "topic", "joint_states_topic",
               "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search")}
+        try:
+            p["gaze_targets_deg"] = gaze_pairs(self.get_parameter("gaze_targets_deg").value)
+        except ParameterUninitializedException:
+            p["gaze_targets_deg"] = None
         p["eyes"] = list(p["eyes"])
         for name, allowed in (("mode", ("pulse_step", "paper_ramp", "live")), ("axis", ("horizontal", "vertical")),
                               ("eye", ("left", "right")), ("backend", BY_NAME["backend"].choices)):
@@ -235,8 +274,9 @@ class SaccadeGenerator(Node):
                              progress=log_reporter(log.info, f"resting equilibrium, static solves (at most "
                                                              f"{REST_SOLVES_MAX})", REST_SOLVES_MAX,
                                                    every_s=PROGRESS_EVERY_S))
-            planner = SaccadePlanner(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
-                                     pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
+            kind = ListingPlanner if uses_listing_planner(sim) else SaccadePlanner
+            planner = kind(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
+                           pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
             self.eyes.append(Eye(name, sim, planner))
         for eye in self.eyes:
             eye.sequence = self._plan(eye)
@@ -282,6 +322,8 @@ class SaccadeGenerator(Node):
             ramp = paper_ramp(rest, start=a0, end=min(1.0, a0 + (0.5 - 0.1129)), t0=p["start_delay"])
             return Sequence([(p["start_delay"], ramp)], rest)
         log = self.get_logger()
+        if p["gaze_targets_deg"] is not None:
+            return self._plan_pairs(eye, p["gaze_targets_deg"])
         axis = p["axis"]
         if p["targets_deg"]:
             targets = list(p["targets_deg"])
@@ -316,6 +358,30 @@ class SaccadeGenerator(Node):
             # the pass ends where it began (primary), so it can be repeated as is
             eye.period = t0 - p["start_delay"]
         return Sequence(items, rest)
+
+    def _plan_pairs(self, eye, targets):
+        """The Sequence of (yaw, pitch) parameter targets: each shift planned from the last target
+        (plan_gaze_shift), the muscles it does not move holding what the last one left."""
+        p, planner, log = self.p, eye.planner, self.get_logger()
+        items, pos, t0, current = [], (0.0, 0.0), p["start_delay"], dict(eye.sim.rest_activations)
+        for target in targets:
+            what = (f"planning gaze ({target[0]:+.1f}, {target[1]:+.1f}) deg from ({pos[0]:+.1f}, {pos[1]:+.1f})"
+                    + (f" ({eye.name} eye)" if len(self.eyes) > 1 else ""))
+            log.info(what)
+            planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)
+            try:
+                shift = plan_gaze_shift(planner, pos, target, t0=t0)
+            except OutOfRange as e:
+                raise ValueError(f"target ({target[0]:+.1f}, {target[1]:+.1f}) deg: {e}") from None
+            if shift is None:
+                continue
+            prof = onset_profile(shift, current)
+            items.append((t0, prof))
+            current = {m: seg.step for m, seg in prof.segments.items()}
+            pos, t0 = tuple(shift[1]["target_deg"]), t0 + p["interval"]
+        if p["repeat"] and max(abs(v) for v in pos) < 1e-9:
+            eye.period = t0 - p["start_delay"]
+        return Sequence(items, eye.sim.rest_activations)
 
     # ------------------------------------------------------------------ live targets
     def _on_target(self, msg):

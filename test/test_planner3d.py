@@ -1,0 +1,214 @@
+"""The 3-D saccade planner (eye_orbit_core/planner3d.py) and the generator's (yaw, pitch) targets.
+
+Fast: the reciprocal increments, the step solver on a known smooth map (root, reach), the
+pulse-step's structure, the generator's wiring on stand-ins (six muscles: one 3-D plan per
+shift; four recti: pairs superposed, yaw-only lists unchanged). Slow: one static step of the
+coarse six-muscle FE model on Listing's plane."""
+import numpy as np
+import pytest
+
+from eye_orbit_core.planner3d import PAIRS, ListingPlanner
+from eye_orbit_core.saccade import ActivationProfile, OutOfRange, PulseStep
+
+SIX = ["LR", "MR", "SR", "IR", "SO", "IO"]
+REST6 = {"LR": 0.09, "MR": 0.08, "SR": 0.09, "IR": 0.08, "SO": 0.06, "IO": 0.05}
+
+
+class StubSim:
+    """What the planner reads of a Simulation without stepping: muscles, rest, dt."""
+    model_name, eye, dt = "stub6", "left", 1e-3
+
+    def __init__(self, muscles=SIX):
+        self.muscles = list(muscles)
+        self.rest_activations = {m: REST6.get(m, 0.1) for m in self.muscles}
+        self.rest_state = None
+
+
+class MapPlanner(ListingPlanner):
+    """The planner on a known smooth map from increments to (yaw, pitch, torsion) instead of
+    static FE solves: coupled and saturating, as the eye is (the gain falls as a pair moves)."""
+    A = np.array([[2.9, 0.2, -0.08], [-0.02, -2.9, 1.26], [0.04, 0.77, 1.32]])  # rad per unit k
+
+    def _evaluate(self, k):
+        self.static_solves += 1
+        return self.A @ np.tanh(1.5 * np.asarray(k)) / 1.5, None
+
+
+def test_the_planner_needs_the_obliques():
+    with pytest.raises(ValueError, match=r"six-muscle.*missing \['IO', 'SO'\]"):
+        ListingPlanner(StubSim(SIX[:4]))
+    with pytest.raises(ValueError, match="burst_share"):
+        ListingPlanner(StubSim(), burst_share=0.0)
+
+
+def test_reciprocal_increments_never_co_contract_beyond_rest():
+    p = ListingPlanner(StubSim())
+    rest = p.sim.rest_activations
+    a = p.increments_to_activations([0.05, -0.02, 0.3])
+    assert a["LR"] == pytest.approx(rest["LR"] + 0.05) and a["MR"] == pytest.approx(rest["MR"] - 0.05)
+    assert a["IR"] == pytest.approx(rest["IR"] + 0.02) and a["SR"] == pytest.approx(rest["SR"] - 0.02)
+    assert a["SO"] == pytest.approx(rest["SO"] + 0.3) and a["IO"] == 0.0  # the antagonist stops at 0
+    assert p.increments_to_activations([0, 0, 0]) == rest
+    for k in np.random.default_rng(3).uniform(-0.5, 0.5, (20, 3)):
+        a = p.increments_to_activations(k)
+        for (m, n), kk in zip(PAIRS, k):  # one of each pair at or below rest, the other above
+            assert min(a[m] - rest[m], a[n] - rest[n]) <= 1e-15 and max(a[m], a[n]) > min(rest[m], rest[n])
+
+
+def test_step_solves_the_three_angles_and_caches_them():
+    p = MapPlanner(StubSim())
+    for target in [(10.0, 0.0), (-20.0, 15.0), (20.0, -20.0)]:
+        n = p.static_solves
+        k, acts = p.step(target)
+        g = MapPlanner.A @ np.tanh(1.5 * k) / 1.5
+        assert np.allclose(np.degrees(g), [*target, 0.0], atol=0.05), (target, np.degrees(g))
+        assert acts == p.increments_to_activations(k)
+        again = p.static_solves
+        assert np.array_equal(p.step(target)[0], k) and p.static_solves == again  # cached
+        assert again - n <= 10
+    assert p.step((0.0, 0.0))[1] == p.sim.rest_activations
+
+
+def test_a_target_past_an_activation_bound_is_out_of_range_with_the_reach():
+    p = MapPlanner(StubSim())
+    # the LR's reach on the map: k = 1 - rest, yaw = 2.9 tanh(1.5 k) / 1.5 rad (~88 deg) at most; ask 100
+    with pytest.raises(OutOfRange, match="needs the LR beyond activation 1") as e:
+        p.step((100.0, 0.0))
+    assert e.value.horizontal is True and 60.0 < e.value.reach_deg < 100.0
+    assert len(e.value.reach_yaw_pitch_deg) == 2
+    with pytest.raises(ValueError, match=r"\(yaw, pitch\)"):
+        p.step((1.0, 2.0, 3.0))
+
+
+def test_pulse_step_bursts_the_pairs_that_move_with_one_pulse_and_steps_the_others():
+    p = ListingPlanner(StubSim(), search=False)
+    steps = {(0.0, 0.0): np.zeros(3), (-10.0, -10.0): np.array([-0.07, 0.05, -0.01])}
+    p.step = lambda t: (steps[tuple(t)].copy(), p.increments_to_activations(steps[tuple(t)]))
+    prof = p.plan_shift((0.0, 0.0), (-10.0, -10.0), t0=0.01)
+    assert isinstance(prof, ActivationProfile) and set(prof.segments) == set(SIX)
+    step = p.increments_to_activations(steps[(-10.0, -10.0)])
+    extra = p.burst_activation(np.hypot(10, 10), 0.0)
+    segs = prof.segments
+    assert all(isinstance(s, PulseStep) for s in segs.values())
+    assert len({s.t1 for s in segs.values()}) == 1 and len({s.t0 for s in segs.values()}) == 1
+    # MR (gaze right, left eye) and SR (up) burst, the larger change with the whole burst
+    assert segs["MR"].pulse == pytest.approx(step["MR"] + extra) and segs["LR"].pulse == 0.0
+    assert segs["SR"].pulse == pytest.approx(step["SR"] + extra * 0.05 / 0.07) and segs["IR"].pulse == 0.0
+    # the obliques change by 1/7 of the largest (below burst_share): they step at the onset
+    assert segs["IO"].pulse == pytest.approx(step["IO"]) and segs["SO"].pulse == pytest.approx(step["SO"])
+    assert set(prof.info["bursts"]) == {"LR/MR", "SR/IR"}
+    t = prof.end + 1e-3
+    assert prof(t) == pytest.approx(step, abs=1e-4) and prof(0.0) == pytest.approx(p.sim.rest_activations)
+    with pytest.raises(ValueError, match="same gaze"):
+        p.plan_shift((1.0, 1.0), (1.0, 1.0))
+
+
+# ------------------------------------------------------------------ generator (stand-ins)
+class FakeSim6:
+    built = []
+
+    def __init__(self, model, parameter_set, eye, backend=None, rom=None, progress=None):
+        six = model.endswith("6")
+        self.muscles = list(SIX if six else SIX[:4])
+        self.rest_activations = {m: REST6[m] for m in self.muscles}
+        self.eye = eye
+        FakeSim6.built.append(model)
+
+
+class FakeListingPlanner(ListingPlanner):
+    """The 3-D planner's interface on stand-in steps: k proportional to the target."""
+    def __init__(self, sim, **settings):
+        super().__init__(sim, search=False)
+        self.shifts = []
+
+    def step(self, target_deg):
+        k = np.array([target_deg[0], -target_deg[1], 0.2 * target_deg[1]]) * 3e-3
+        return k, self.increments_to_activations(k)
+
+    def plan_shift(self, start_deg, target_deg, t0=0.0):
+        self.shifts.append((tuple(start_deg), tuple(target_deg), t0))
+        return super().plan_shift(start_deg, target_deg, t0)
+
+
+@pytest.fixture
+def generator6(monkeypatch):
+    pytest.importorskip("rclpy")
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from eye_orbit_ros import saccade_generator as sg
+    from test_saccade_generator import FakePlanner, Kept
+    monkeypatch.setattr(sg, "Simulation", FakeSim6)
+    monkeypatch.setattr(sg, "SaccadePlanner", FakePlanner)
+    monkeypatch.setattr(sg, "ListingPlanner", FakeListingPlanner)
+    ctx = Context()
+    import rclpy
+    rclpy.init(context=ctx, domain_id=101)
+    made = []
+
+    def make(**params):
+        g = sg.SaccadeGenerator(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        for eye in g.eyes:
+            eye.pub = Kept()
+        made.append(g)
+        return g
+    yield make
+    for g in made:
+        g.stop()
+        g.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.ros
+def test_six_muscle_generator_plans_yaw_pitch_targets_in_3d(generator6):
+    from test_saccade_generator import joint_state, target, tick, wait_planned
+    g = generator6(model="coarse6", gaze_targets_deg=[-10.0, -10.0, 0.0, 0.0], start_delay=0.01, interval=0.5)
+    (eye,) = g.eyes
+    assert isinstance(eye.planner, FakeListingPlanner)
+    assert eye.planner.shifts == [((0.0, 0.0), (-10.0, -10.0), 0.01), ((-10.0, -10.0), (0.0, 0.0), 0.51)]
+    seq = eye.sequence
+    k = np.array([-10.0, 10.0, -2.0]) * 3e-3
+    assert seq(0.45) == pytest.approx(eye.planner.increments_to_activations(k), abs=1e-4)  # holds the step
+    assert seq(1.0) == pytest.approx(REST6, abs=1e-4)  # back at primary
+    # a live target: one 3-D plan from the measured position, all six muscles
+    g2 = generator6(model="coarse6", mode="live")
+    (e2,) = g2.eyes
+    g2._on_joint_states(e2, joint_state(0.0, 0.0, 0.0))
+    tick(g2, 0.0)
+    g2._on_target(target(6.0, -4.0))
+    wait_planned(g2)
+    assert e2.planner.shifts == [((0.0, 0.0), (6.0, -4.0), 0.0)]
+    for i in range(1, 12):
+        tick(g2, 0.001 * i)
+    a = dict(zip(SIX, e2.pub.data[-1]))  # in the pulse: LR and SR burst, MR and IR silent
+    assert a["LR"] > REST6["LR"] and a["MR"] == 0.0 and a["SR"] > REST6["SR"] and a["IR"] == 0.0
+
+
+@pytest.mark.ros
+def test_four_recti_generator_takes_pairs_and_still_yaw_only_lists(generator6):
+    g = generator6(model="coarse", gaze_targets_deg=[6.0, -4.0])
+    (eye,) = g.eyes
+    assert eye.planner.calls == [(6.0, "left", 0.0), (4.0, "up", 0.0)]  # the two axes superposed
+    g = generator6(model="coarse", targets_deg=[-10.0, 0.0])
+    assert g.eyes[0].planner.calls == [(10.0, "right", 0.0), (10.0, "left", -10.0)]
+    with pytest.raises(ValueError, match="odd number"):
+        generator6(model="coarse", gaze_targets_deg=[6.0, -4.0, 1.0])
+
+
+# ------------------------------------------------------------------ FE (slow)
+@pytest.mark.slow
+def test_coarse6_static_step_is_on_listings_plane():
+    """One grid point of the coarse six-muscle FE model (10 up, 10 toward the nose of the left
+    eye): the step holds the gaze to the planner's tolerance (0.05 deg) with Listing's torsion
+    (issue 13: <= 1 deg), by reciprocal increments from rest."""
+    from eye_orbit_core.simulation import Simulation
+    sim = Simulation("coarse6", "calibrated", backend="fe")
+    p = ListingPlanner(sim)
+    k, acts = p.step((-10.0, -10.0))
+    s = p.static_of((-10.0, -10.0))
+    yaw, pitch, tors = np.degrees(p.angles(s))
+    assert abs(yaw + 10.0) <= 0.05 and abs(pitch + 10.0) <= 0.05 and abs(tors) <= 0.05, (yaw, pitch, tors)
+    rest = sim.rest_activations
+    assert acts["MR"] > rest["MR"] and acts["SR"] > rest["SR"]  # gaze right (left eye) and up
+    for m, n in PAIRS:
+        assert min(acts[m] - rest[m], acts[n] - rest[n]) <= 1e-12  # no co-contraction beyond rest
+    assert p.static_solves <= 3 + 6
