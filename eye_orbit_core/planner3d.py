@@ -20,9 +20,10 @@ pulse-step: from the held start to the target's step; every pair whose increment
   antagonist silent, all with one pulse duration, then every muscle slides to its step with
   slide_tau. A pair that changes less (e.g. the obliques in a horizontal saccade) steps at the
   onset without a burst: silencing its antagonist would kick the eye in torsion. Scaling each
-  burst with its pair's share of the step change keeps the components in proportion, as the
-  burst neurons of the horizontal and vertical generators are co-modulated in oblique saccades
-  (component stretching; Becker & Jurgens 1990). The shared pulse duration is searched on the
+  burst with its pair's share of the step change keeps the components in proportion, so that
+  with one pulse duration the smaller component of an oblique saccade is stretched in time to
+  match the larger, as in human oblique saccades (reference_values.yaml, main_sequence_shape,
+  PMC2605951). The shared pulse duration is searched on the
   model so that the 2-D landing error is smallest: regula falsi on its component along the
   movement, at most `max_trials` landings, each restarted from a snapshot of one probe run of
   the pulse.
