@@ -60,7 +60,7 @@ def saccade(planner, start, target, after=0.2):
     t_end = prof.info["pulse_s"] + after
     while sim.t < t_end - 1e-12:
         sim.set_activations(prof(sim.t))
-        sim.step()
+        planner._step()
         o = sim.outputs()
         R = sim.state.bodies[0].R
         rows.append([sim.t, *np.degrees(o["fick"][:2]), np.degrees(torsion(R)),
