@@ -304,7 +304,9 @@ class ListingPlanner(SaccadePlanner):
         1-D: one probe run holds the pulse (snapshots at every step) until the eye passes the
         target along the movement; each candidate restarts from its snapshot and slides to the
         step until the eye stops (2-D speed below STOP_FRACTION of the pulse's peak, at most
-        `settle` s); regula falsi on the error along the movement, at most max_trials landings;
+        `settle` s); regula falsi (Illinois: the end kept twice has its error halved, so an
+        assumed error at the short end does not hold the search back) on the error along the
+        movement, at most max_trials landings;
         the trial with the smallest 2-D error is kept."""
         sim = self.sim
         target = np.radians(target_deg)
@@ -363,15 +365,20 @@ class ListingPlanner(SaccadePlanner):
             if along(hi) >= 0:
                 lo, e_lo = n0, -np.linalg.norm(target - np.radians(start_deg))
                 n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
+                kept, scale_hi = None, 1.0  # Illinois: halve the end that stays put twice in a row
                 while hi - lo > 1 and len(trials) < self.max_trials:
                     e = along(n)
                     if np.linalg.norm(trials[n][0]) <= tol:
                         break
                     if e < 0:
                         lo, e_lo = n, e
+                        scale_hi = scale_hi * 0.5 if kept == "hi" else 1.0
+                        kept = "hi"
                     else:
                         hi = n
-                    e_hi = along(hi)
+                        e_lo = e_lo * 0.5 if kept == "lo" else e_lo
+                        kept, scale_hi = "lo", 1.0
+                    e_hi = along(hi) * scale_hi
                     n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
                     n = min(max(n, lo + 1), hi - 1)
                     if n in trials:
