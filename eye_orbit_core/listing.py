@@ -20,7 +20,8 @@ import numpy as np
 from .gaze import fick_angles, fick_matrix
 from .rigid import exp_so3, log_so3
 
-__all__ = ["line_of_sight_of", "listing_rotation", "listing_fick_roll", "listing_fick", "torsion"]
+__all__ = ["line_of_sight_of", "listing_rotation", "listing_fick_roll", "listing_fick", "torsion", "fick_of_listing",
+           "fick_torsion"]
 
 PRIMARY = np.array([1.0, 0.0, 0.0])
 

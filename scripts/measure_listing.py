@@ -40,7 +40,8 @@ def static_point(planner, target):
     yaw, pitch, tors = np.degrees(planner.angles(s))
     fick = np.degrees(sim.model.gaze(s)["fick_rad"])
     return {"target_deg": list(target), "yaw_deg": yaw, "pitch_deg": pitch, "listing_torsion_deg": tors,
-            "fick_roll_deg": fick[2], "listing_fick_roll_deg": float(np.degrees(listing_fick_roll(*np.radians(target)))),
+            "fick_roll_deg": fick[2],
+            "listing_fick_roll_deg": float(np.degrees(listing_fick_roll(*np.radians(target)))),
             "k": k.tolist(), "activations": acts,
             "tension_mN": {m: v * 1e3 for m, v in sim.model.muscle_tensions(s, acts).items()},
             "static_solves": planner.static_solves - n0, "wall_s": time.perf_counter() - t0}
@@ -124,9 +125,10 @@ def main():
             dump()
         held = [r for r in res[part] if "listing_torsion_deg" in r]
         if held:
+            worst = max(max(abs(r["yaw_deg"] - r["target_deg"][0]), abs(r["pitch_deg"] - r["target_deg"][1]))
+                        for r in held)
             print(f"{part}: max |Listing torsion| {max(abs(r['listing_torsion_deg']) for r in held):.4f} deg, "
-                  f"max gaze error {max(max(abs(r['yaw_deg'] - r['target_deg'][0]), abs(r['pitch_deg'] - r['target_deg'][1])) for r in held):.4f} deg "
-                  f"over {len(held)} of {len(res[part])} points", flush=True)
+                  f"max gaze error {worst:.4f} deg over {len(held)} of {len(res[part])} points", flush=True)
     if "saccades" in parts:
         res["saccades"] = []
         for pair in a.saccades.split(","):
