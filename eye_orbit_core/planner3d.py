@@ -273,20 +273,6 @@ class ListingPlanner(SaccadePlanner):
         prof.info["search"] = report
         return prof
 
-    def _step(self, h=None, depth=0):
-        """One time step of the simulation; a step whose Newton trial leaves the cables' law
-        (a trial iterate stretched a cable so far that its exponential overflows: OverflowError,
-        or a pulley inside the globe: ValueError; Simulation.step halves only on
-        ConvergenceError) is taken as two half steps, at most 3 halvings deep."""
-        h = self.sim.dt if h is None else h
-        try:
-            self.sim.step(h)
-        except (OverflowError, ValueError):
-            if depth >= 3:
-                raise
-            self._step(h / 2, depth + 1)
-            self._step(h / 2, depth + 1)
-
     def _start_at(self, start_deg):
         """Put the simulation at the held start, at rest in time (t = 0, no velocities)."""
         sim = self.sim
@@ -325,7 +311,7 @@ class ListingPlanner(SaccadePlanner):
             for k in range(n_max):
                 snaps[k] = sim.snapshot()
                 sim.set_activations(probe(sim.t))
-                self._step()
+                self.sim.step()
                 self._solved()
                 g = yaw_pitch()
                 peak_speed = max(peak_speed, float(np.linalg.norm(g - g_prev)) / dt)
@@ -343,7 +329,7 @@ class ListingPlanner(SaccadePlanner):
                 g_prev = yaw_pitch()
                 for _ in range(int(round(self.settle / dt))):
                     sim.set_activations(prof(sim.t))
-                    self._step()
+                    self.sim.step()
                     self._solved()
                     steps_used += 1
                     g = yaw_pitch()
