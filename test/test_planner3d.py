@@ -133,29 +133,13 @@ class FakeListingPlanner(ListingPlanner):
 @pytest.fixture
 def generator6(monkeypatch):
     pytest.importorskip("rclpy")
-    from rclpy.context import Context
-    from rclpy.parameter import Parameter
     from eye_orbit_ros import saccade_generator as sg
-    from test_saccade_generator import FakePlanner, Kept
+    from test_saccade_generator import DOMAIN, FakePlanner, generators
     monkeypatch.setattr(sg, "Simulation", FakeSim6)
     monkeypatch.setattr(sg, "SaccadePlanner", FakePlanner)
     monkeypatch.setattr(sg, "ListingPlanner", FakeListingPlanner)
-    ctx = Context()
-    import rclpy
-    rclpy.init(context=ctx, domain_id=101)
-    made = []
-
-    def make(**params):
-        g = sg.SaccadeGenerator(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-        for eye in g.eyes:
-            eye.pub = Kept()
-        made.append(g)
-        return g
-    yield make
-    for g in made:
-        g.stop()
-        g.destroy_node()
-    rclpy.shutdown(context=ctx)
+    with generators(sg, DOMAIN + 2) as make:
+        yield make
 
 
 @pytest.mark.ros

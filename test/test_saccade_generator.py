@@ -7,6 +7,7 @@ import re
 import signal
 import subprocess
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -236,18 +237,15 @@ class Kept:
         self.data.append(list(msg.data))
 
 
-@pytest.fixture
-def generator(monkeypatch):
-    """make(**parameters) -> a SaccadeGenerator on the stand-ins, its publishers replaced by Kept."""
-    rclpy = pytest.importorskip("rclpy")
+@contextmanager
+def generators(sg, domain_id):
+    """make(**parameters) -> a SaccadeGenerator of module sg (its stand-ins patched by the caller)
+    in a context of its own, its publishers replaced by Kept; all destroyed on exit."""
+    import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter
-    from eye_orbit_ros import saccade_generator as sg
-    monkeypatch.setattr(sg, "Simulation", FakeSim)
-    monkeypatch.setattr(sg, "SaccadePlanner", FakePlanner)
-    FakeSim.built.clear()
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN + 1)
+    rclpy.init(context=ctx, domain_id=domain_id)
     made = []
 
     def make(**params):
@@ -256,11 +254,25 @@ def generator(monkeypatch):
             eye.pub = Kept()
         made.append(g)
         return g
-    yield make
-    for g in made:
-        g.stop()
-        g.destroy_node()
-    rclpy.shutdown(context=ctx)
+    try:
+        yield make
+    finally:
+        for g in made:
+            g.stop()
+            g.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def generator(monkeypatch):
+    """make(**parameters) -> a SaccadeGenerator on the stand-ins, its publishers replaced by Kept."""
+    pytest.importorskip("rclpy")
+    from eye_orbit_ros import saccade_generator as sg
+    monkeypatch.setattr(sg, "Simulation", FakeSim)
+    monkeypatch.setattr(sg, "SaccadePlanner", FakePlanner)
+    FakeSim.built.clear()
+    with generators(sg, DOMAIN + 1) as make:
+        yield make
 
 
 def joint_state(yaw_deg, pitch_deg, t):
