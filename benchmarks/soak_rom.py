@@ -139,8 +139,9 @@ def main():
     print(f"  bag: {'TRUNCATED: ' + bag.message if bag.truncated else 'complete'}; "
           f"{sum(len(v) for v in bag.topics.values())} messages")
     if args.replay:
+        from eye_orbit_core.progress import bar
         from eye_orbit_core.replay import replay
-        r = replay(tmp / "soak.mcap", log=lambda s: print("  " + s))
+        r = replay(tmp / "soak.mcap", log=lambda s: print("  " + s), progress=bar("  replay: steps"))
         print(f"  replay: {r['steps']} steps, largest gaze difference {r['max_difference_rad']:.3e} rad "
               f"({'PASS' if r['passed'] else 'FAIL'})")
 
