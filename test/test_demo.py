@@ -1,8 +1,8 @@
 """The README's run command end to end on the FE model: `make demo ARGS=--backend=fe`
 (eye_orbit_ros/demo.py: saccade_generator and eye_dynamics as separate processes through the
 installed executables, the planner's 10 deg saccade toward the nose on the calibrated set, the
-bag analysed); it is the command that recorded bags/saccade_10deg_right_coarse.mcap (docs/validation.md: 10.74 deg
-right in 73 ms at 382 deg/s).
+bag analysed); it is the command that recorded bags/saccade_10deg_right_coarse.mcap (docs/validation.md: 9.91 deg
+right in 74 ms at 382 deg/s).
 
 What the demo must do: leave one complete bag, analyse it into one saccade toward the nose
 that lands where the shipped recording landed, and the bag must replay through the core to

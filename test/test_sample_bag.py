@@ -1,5 +1,5 @@
 """The shipped sample bag (bags/saccade_10deg_right_coarse.mcap): a run of `make demo
-ARGS=--targets=-10` (eye_dynamics on the coarse model, calibrated set, driven by
+ARGS=--backend=fe` (eye_dynamics on the coarse FE model, calibrated set, driven by
 saccade_generator). Docs use it; these tests keep it readable and meaningful.
 
 Both bags were recorded on one machine (an AMD EPYC), where replaying them reproduced their gaze
