@@ -257,26 +257,14 @@ class GeneralizedAlpha:
         self.gamma = 0.5 + self.alpha_f - self.alpha_m
         self.beta = 0.25 * (self.gamma + 0.5) ** 2
         self.last_stats = []
-        self._from_last_positions = False
 
     def advance(self, state, h):
         """One step of size h; on Newton failure, the step is done as two half steps
-        (recursively, at most max_cuts levels). If that fails too, the step is tried once more,
-        Newton starting from the last positions wherever the predictor's start has a non-finite
-        residual (NonFiniteStart). A step that converged before converges the same way, so
-        recorded runs replay unchanged. Returns the new state."""
+        (recursively, at most max_cuts levels). Returns the new state."""
         self.last_stats = []
         # overflowing trial states (an inverted element) are rejected by the line search: no warnings
         with one_blas_thread(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            try:
-                return self._advance(state, h, 0)
-            except ConvergenceError:
-                self.last_stats = []
-                self._from_last_positions = True
-                try:
-                    return self._advance(state, h, 0)
-                finally:
-                    self._from_last_positions = False
+            return self._advance(state, h, 0)
 
     def _advance(self, state, h, depth):
         try:
@@ -320,10 +308,7 @@ class GeneralizedAlpha:
                                 tag=("dynamic", h))
         except NonFiniteStart:
             # the predictor (constant pseudo-acceleration) carried a fast-moving eye into an
-            # inverted element: on advance's second try, start from the last positions (dq = 0),
-            # which are finite
-            if not self._from_last_positions:
-                raise
+            # inverted element: start from the last positions instead (dq = 0), which are finite
             seed._dq = np.zeros_like(dq0)
             new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
                                 tag=("dynamic", h))
