@@ -67,7 +67,7 @@ def test_analysis_finds_the_saccade(bag, tmp_path):
 
 
 def test_seed_sample_is_the_papers_ramp(tmp_path):
-    """bags/saccade_paper_ramp_seed_coarse.mcap (`make demo ARGS="--parameter-set seed --mode
+    """bags/saccade_paper_ramp_seed_coarse.mcap (`make demo ARGS="--backend=fe --parameter-set seed --mode
     paper_ramp"`): the paper's MR ramp increment on the seed set, a saccade toward the nose
     that is far faster than a human one (docs/validation.md)."""
     seed_bag = BAG.parent / "saccade_paper_ramp_seed_coarse.mcap"
