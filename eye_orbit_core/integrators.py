@@ -96,9 +96,7 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
         return state, stats
     if not np.isfinite(rn):
         raise NonFiniteStart("residual is not finite at Newton's start (an element inverted?)")
-    for it in range(1, settings.max_iterations + 1):
-        if not np.isfinite(rn):
-            raise ConvergenceError("residual is not finite (an element inverted?)")
+    for it in range(1, settings.max_iterations + 1):  # rn stays finite: the line search accepts only finite trials
         if reuse:
             dd = -solver.resolve(r)
         else:
@@ -302,15 +300,16 @@ class GeneralizedAlpha:
             return self.problem.evaluate(state, *coeffs, dynamic=True, want_K=want_K)
 
         seed = base.copy()
-        seed._dq = dq0
+
+        def solve(dq):
+            seed._dq = dq
+            return newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
+                          tag=("dynamic", h))
         try:
-            new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
-                                tag=("dynamic", h))
+            new, stats = solve(dq0)
         except NonFiniteStart:
             # the predictor (constant pseudo-acceleration) carried a fast-moving eye into an
             # inverted element: start from the last positions instead (dq = 0), which are finite
-            seed._dq = np.zeros_like(dq0)
-            new, stats = newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
-                                tag=("dynamic", h))
+            new, stats = solve(np.zeros_like(dq0))
         del new._dq
         return new, stats

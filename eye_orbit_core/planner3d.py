@@ -34,7 +34,7 @@ from .equilibrium import ramp
 from .gaze import fick_angles
 from .integrators import ConvergenceError, NewtonSettings
 from .listing import torsion
-from .saccade import (STOP_FRACTION, ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, direction_vector,
+from .saccade import (ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, direction_vector,
                       main_sequence_duration)
 
 __all__ = ["PAIRS", "ListingPlanner"]
@@ -287,10 +287,9 @@ class ListingPlanner(SaccadePlanner):
 
     def _search_pulse_2d(self, make, guess, start_deg, target_deg, t0):
         """Pulse duration with the smallest 2-D landing error, as SaccadePlanner._search_pulse in
-        1-D: one probe run holds the pulse (snapshots at every step) until the eye passes the
-        target along the movement; each candidate restarts from its snapshot and slides to the
-        step until the eye stops (2-D speed below STOP_FRACTION of the pulse's peak, at most
-        `settle` s); regula falsi (Illinois: the end kept twice has its error halved, so an
+        1-D, on the same probe run and landings (_pulse_runs): the probe ends when the eye passes
+        the target along the movement, a landing where the 2-D speed falls below STOP_FRACTION of
+        the probe's peak; regula falsi (Illinois: the end kept twice has its error halved, so an
         assumed error at the short end does not hold the search back) on the error along the
         movement, at most max_trials landings;
         the trial with the smallest 2-D error is kept."""
@@ -304,38 +303,12 @@ class ListingPlanner(SaccadePlanner):
 
         try:
             self._start_at(start_deg)
-            probe = make(10.0)  # a pulse that does not end
-            snaps = {}
-            n_max = int(np.ceil((t0 + 2.5 * guess) / dt))
-            peak_speed, g_prev = 0.0, yaw_pitch()
-            for k in range(n_max):
-                snaps[k] = sim.snapshot()
-                sim.set_activations(probe(sim.t))
-                self.sim.step()
-                self._solved()
-                g = yaw_pitch()
-                peak_speed = max(peak_speed, float(np.linalg.norm(g - g_prev)) / dt)
-                g_prev = g
-                if (g - target) @ u > 0:  # the pulse alone carries the eye past the target
-                    n_max = k + 1
-                    break
-            snaps[n_max] = sim.snapshot()
-            steps_used = n_max
+            n_max, land, runs = self._pulse_runs(
+                make, t0, 2.5 * guess, gaze=yaw_pitch, speed=lambda g, g_prev: float(np.linalg.norm(g - g_prev)) / dt,
+                passed=lambda g: (g - target) @ u > 0)
 
             def landing(n):
-                nonlocal steps_used
-                prof = make(n * dt - t0)
-                sim.restore(snaps[n])
-                g_prev = yaw_pitch()
-                for _ in range(int(round(self.settle / dt))):
-                    sim.set_activations(prof(sim.t))
-                    self.sim.step()
-                    self._solved()
-                    steps_used += 1
-                    g = yaw_pitch()
-                    if np.linalg.norm(g - g_prev) / dt < STOP_FRACTION * peak_speed:
-                        break
-                    g_prev = g
+                land(n)
                 return yaw_pitch() - target, float(torsion(sim.state.bodies[0].R))
 
             tol = np.radians(self.landing_tolerance_deg)
@@ -378,4 +351,4 @@ class ListingPlanner(SaccadePlanner):
         return best * dt - t0, {
             "trials": [(k * dt - t0, *np.degrees(e).tolist()) for k, (e, _) in sorted(trials.items())],
             "converged": bool(np.linalg.norm(err) <= tol), "landing_error_deg": np.degrees(err).tolist(),
-            "landing_torsion_deg": float(np.degrees(trials[best][1])), "steps": steps_used}
+            "landing_torsion_deg": float(np.degrees(trials[best][1])), "steps": runs["steps"]}

@@ -351,55 +351,70 @@ class SaccadePlanner:
         prof.info["search"] = report
         return prof
 
+    def _pulse_runs(self, make, t0, t_max, gaze, speed, passed):
+        """What the landing searches share, from the state the simulation is in: one probe run
+        holding the pulse (make(10 s)), with a snapshot at every step, until the eye passes the
+        target (passed(gaze())) or t0 + t_max; and land(n), which restarts from the snapshot at
+        step n and runs make(pulse ending at step n)'s slide-step until the eye stops: its
+        speed(g, g_prev) falls below STOP_FRACTION of the probe's peak (the saccade's offset,
+        as movements.py measures it), at most `settle` s. The pulse is simulated once, not per
+        trial. Returns (n_max, land, {"steps": time steps run so far}); land leaves the
+        simulation where the eye stopped."""
+        sim, dt = self.sim, self.sim.dt
+        probe = make(10.0)  # a pulse that does not end
+        snaps, runs = {}, {}
+        n_max = int(np.ceil((t0 + t_max) / dt))
+        peak_speed, g_prev = 0.0, gaze()
+        for k in range(n_max):
+            snaps[k] = sim.snapshot()
+            sim.set_activations(probe(sim.t))
+            sim.step()
+            self._solved()
+            g = gaze()
+            peak_speed = max(peak_speed, speed(g, g_prev))
+            g_prev = g
+            if passed(g):  # the pulse alone carries the eye past the target
+                n_max = k + 1
+                break
+        snaps[n_max] = sim.snapshot()
+        runs["steps"] = n_max
+
+        def land(n):
+            prof = make(n * dt - t0)
+            sim.restore(snaps[n])
+            g_prev = gaze()
+            for _ in range(int(round(self.settle / dt))):
+                sim.set_activations(prof(sim.t))
+                sim.step()
+                self._solved()
+                runs["steps"] += 1
+                g = gaze()
+                if speed(g, g_prev) < STOP_FRACTION * peak_speed:
+                    break
+                g_prev = g
+        return n_max, land, runs
+
     def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0):
         """Pulse duration that lands the eye on the target: one probe run holds the pulse and
         keeps the state at every step; each candidate duration restarts from its snapshot and
         runs the slide-step until the eye stops (at most `settle` s); the landing error (gaze
-        there minus target) is zeroed by regula falsi on the step grid. The pulse is simulated
-        once, not per trial."""
+        there minus target) is zeroed by a safeguarded secant on the step grid
+        (_secant_in_bracket). The pulse is simulated once, not per trial (_pulse_runs)."""
         sim = self.sim
         axis = 0 if direction in ("left", "right") else 1
         sign = 1.0 if direction in ("left", "down") else -1.0
         target = np.radians(target_deg)
         dt = sim.dt
-        t_max = 2.5 * guess
-        probe = make(10.0)  # a pulse that does not end
         sim.reset()
         try:
-            snaps = {}
-            n_max = int(np.ceil((t0 + t_max) / dt))
-            peak_speed, g_prev = 0.0, sim.model.gaze(sim.state)["fick_rad"][axis]
-            for k in range(n_max):
-                snaps[k] = sim.snapshot()
-                sim.set_activations(probe(sim.t))
-                sim.step()
-                self._solved()
-                g = sim.model.gaze(sim.state)["fick_rad"][axis]
-                peak_speed = max(peak_speed, sign * (g - g_prev) / dt)
-                g_prev = g
-                if sign * (g - target) > 0:  # the pulse alone carries the eye past the target
-                    n_max = k + 1
-                    break
-            snaps[n_max] = sim.snapshot()
-            steps_used = n_max
+            n_max, land, runs = self._pulse_runs(
+                make, t0, 2.5 * guess, gaze=lambda: sim.model.gaze(sim.state)["fick_rad"][axis],
+                speed=lambda g, g_prev: sign * (g - g_prev) / dt, passed=lambda g: sign * (g - target) > 0)
 
             def landing(n):
-                """Gaze error (rad, along the direction) where the eye stops after a pulse ending at
-                step n: where its speed falls below STOP_FRACTION of the pulse's peak speed (the
-                saccade's offset, as movements.py measures it), at most `settle` s after the pulse."""
-                nonlocal steps_used
-                prof = make(n * dt - t0)
-                sim.restore(snaps[n])
-                g_prev = sim.model.gaze(sim.state)["fick_rad"][axis]
-                for _ in range(int(round(self.settle / dt))):
-                    sim.set_activations(prof(sim.t))
-                    sim.step()
-                    self._solved()
-                    steps_used += 1
-                    g = sim.model.gaze(sim.state)["fick_rad"][axis]
-                    if sign * (g - g_prev) / dt < STOP_FRACTION * peak_speed:
-                        break
-                    g_prev = g
+                """Gaze error (rad, along the direction) where the eye stops after a pulse ending
+                at step n."""
+                land(n)
                 return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
 
             n0 = int(np.ceil(t0 / dt)) + 1
@@ -438,4 +453,4 @@ class SaccadePlanner:
         return best * dt - t0, {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
                                 "converged": bool(abs(trials[best]) <= tol),
                                 "landing_error_deg": float(np.degrees(trials[best])),
-                                "steps": steps_used}
+                                "steps": runs["steps"]}
