@@ -14,19 +14,25 @@ step: three reciprocal increments k = (k_h, k_v, k_t), one per antagonist pair (
   there when Broyden's direction stops descending. A k beyond an activation bound is clipped;
   when the clipped pair is still short the target is out of reach (saccade.OutOfRange, with the
   gaze reached). Steps are cached per target.
-pulse-step: from the held start to the target's step; every pair whose increment changes by at
-  least `burst_share` of the largest change bursts: its agonist (the muscle whose activation
-  rises) to step + share x burst (the 1-D burst law of the shift's amplitude, saccade.py) and its
-  antagonist silent, all with one pulse duration, then every muscle slides to its step with
-  slide_tau. A pair that changes less (e.g. the obliques in a horizontal saccade) steps at the
-  onset without a burst: silencing its antagonist would kick the eye in torsion. Scaling each
-  burst with its pair's share of the step change keeps the components in proportion, so that
-  with one pulse duration the smaller component of an oblique saccade is stretched in time to
-  match the larger, as in human oblique saccades (reference_values.yaml, main_sequence_shape,
-  PMC2605951). The shared pulse duration is searched on the
-  model so that the 2-D landing error is smallest: regula falsi on its component along the
-  movement, at most `max_trials` landings, each restarted from a snapshot of one probe run of
-  the pulse.
+pulse-step: from the held start to the target's step, one pulse for all six muscles: the
+  pulse's increments are the step's, k_target + burst x dk / max|dk| with dk the change of the
+  increments (the 1-D burst law of the shift's amplitude, saccade.py, for the pair that changes
+  most), turned into activations by the same reciprocal rule (an antagonist drops by as much as
+  its agonist rises, at most to 0: the large pairs' antagonists are silent, a small pair's is
+  lowered in proportion); then every muscle slides to its step with slide_tau. Every pair
+  follows the movement in proportion, so with one pulse duration the smaller component of an
+  oblique saccade is stretched in time to match the larger, as in human oblique saccades
+  (reference_values.yaml, main_sequence_shape, PMC2605951). There is no threshold below which a
+  pair steps without a pulse (an abrupt rule: a pair just below it got no pulse, one just above
+  the whole silencing of its antagonist), and the aim below needs every pair to carry a pulse.
+search: the pulse is not straight on the model (in a downward pulse the IR bursts and the SR is
+  silenced, which pulls the eye nasally; the obliques pull it back partly: a vertical 15 deg
+  saccade landed 0.93 deg nasally on the FE, docs/obliques.md), so two things are
+  searched on the model, in polar form about the start: the pulse duration for the landing's
+  component along the movement (the 1-D planner's probe run and secant, saccade.py), and the
+  pulse's aim, a turn of its increments across the movement by the rest Jacobian, for the
+  landing's direction. At most `max_trials` landings; the static step is not changed (it holds
+  the target, where the eye ends).
 """
 import numpy as np
 
@@ -34,32 +40,27 @@ from .equilibrium import ramp
 from .gaze import fick_angles
 from .integrators import ConvergenceError, NewtonSettings
 from .listing import torsion
-from .saccade import (ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, direction_vector,
-                      main_sequence_duration)
+from .saccade import (ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _secant_in_bracket,
+                      direction_vector, main_sequence_duration)
 
 __all__ = ["PAIRS", "ListingPlanner"]
 
 PAIRS = (("LR", "MR"), ("SR", "IR"), ("SO", "IO"))  # k > 0: the first muscle is the agonist
-BURST_SHARE = 0.25
 FD_STEP = 0.005       # activation step of the rest Jacobian's finite differences
 MAX_STATIC = 14       # static solves per step target (the 1-D planner allows 12 for one unknown)
 
 
 class ListingPlanner(SaccadePlanner):
     """Pulse-step activations of the six muscles for (yaw, pitch) gaze shifts that end on
-    Listing's plane. Settings as SaccadePlanner's (burst law, slide, search); burst_share: the
-    fraction of the largest increment change from which a pair bursts; tolerance_deg applies to
-    yaw, pitch and torsion of the static steps."""
+    Listing's plane. Settings as SaccadePlanner's (burst law, slide, search); tolerance_deg
+    applies to yaw, pitch and torsion of the static steps."""
 
-    def __init__(self, sim, burst_share=BURST_SHARE, **settings):
+    def __init__(self, sim, **settings):
         missing = {m for pair in PAIRS for m in pair} - set(sim.muscles)
         if missing:
             raise ValueError(f"ListingPlanner needs the six-muscle model (the obliques); {sim.model_name!r} has "
                              f"muscles {sim.muscles}, missing {sorted(missing)}")
         super().__init__(sim, **settings)
-        self.burst_share = float(burst_share)
-        if not 0.0 < self.burst_share <= 1.0:
-            raise ValueError(f"burst_share must be in (0, 1], got {self.burst_share}")
         self._k = {}            # target key -> increments k (3)
         self._jacobian = None   # d(yaw, pitch, torsion)/dk at rest (rad per unit activation)
         self._static = {}       # target key -> its static state (a search's start)
@@ -244,34 +245,37 @@ class ListingPlanner(SaccadePlanner):
         k0, start = self.step(start_deg)
         k1, step = self.step(target_deg)
         dk = k1 - k0
-        share = np.abs(dk) / np.abs(dk).max()
         extra = self.burst_activation(amplitude, 0.0)  # the 1-D law's burst above the step
         guess = self.pulse_fraction * main_sequence_duration(amplitude)
-        bursts, pulses = {}, {}
-        for (p, n), d, sh in zip(PAIRS, dk, share):
-            if sh >= self.burst_share:
-                ag, ant = (p, n) if d > 0 else (n, p)
-                pulses[ag] = min(1.0, step[ag] + sh * extra)
-                pulses[ant] = 0.0
-                bursts[f"{p}/{n}"] = {"agonist": ag, "antagonist": ant, "share": float(sh),
-                                     "pulse_activation": pulses[ag]}
+        across = np.array([-shift[1], shift[0]]) / amplitude  # the gaze direction across the movement
         info = {"kind": "pulse_step_3d", "start_deg": start_deg.tolist(), "target_deg": target_deg.tolist(),
-                "amplitude_deg": amplitude, "k_start": k0.tolist(), "k_step": k1.tolist(), "bursts": bursts,
-                "burst_gain": self.burst_gain, "burst_scale_deg": self.burst_scale_deg,
-                "burst_share": self.burst_share, "slide_tau_s": self.slide_tau}
+                "amplitude_deg": amplitude, "k_start": k0.tolist(), "k_step": k1.tolist(),
+                "burst_gain": self.burst_gain, "burst_scale_deg": self.burst_scale_deg, "slide_tau_s": self.slide_tau}
 
-        def make(pulse_s):
+        def make(pulse_s, aim_deg=0.0):
+            """The profile with a pulse of pulse_s whose direction is turned `aim_deg` across the
+            movement (at the target's distance; > 0 toward `across`)."""
+            d = dk if aim_deg == 0.0 else dk + self._increments_across(across, aim_deg)
+            share = d / np.abs(d).max()
+            pulses = {m: min(1.0, a) for m, a in self.increments_to_activations(k1 + extra * share).items()}
+            bursts = {f"{p}/{n}": {"agonist": p if sh > 0 else n, "share": float(abs(sh)),
+                                   "pulse_activation": pulses[p if sh > 0 else n]}
+                      for (p, n), sh in zip(PAIRS, share) if sh != 0.0}
             t1 = t0 + pulse_s
-            segs = {m: PulseStep(start[m], t0, pulses.get(m, step[m]), t1, step[m], self.slide_tau)
-                    for m in self.sim.muscles}
-            return ActivationProfile(segs, dict(info, pulse_s=pulse_s))
+            segs = {m: PulseStep(start[m], t0, pulses[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
+            return ActivationProfile(segs, dict(info, pulse_s=pulse_s, aim_deg=float(aim_deg), bursts=bursts))
 
         if not self.search:
             return make(guess)
-        pulse_s, report = self._search_pulse_2d(make, guess, start_deg, target_deg, t0)
-        prof = make(pulse_s)
+        pulse_s, aim_deg, report = self._search_pulse_2d(make, guess, start_deg, target_deg, t0)
+        prof = make(pulse_s, aim_deg)
         prof.info["search"] = report
         return prof
+
+    def _increments_across(self, across, aim_deg):
+        """Increments that turn the gaze `aim_deg` along the (yaw, pitch) unit vector `across`
+        without torsion, by the rest Jacobian (a correction of the pulse's direction, not a step)."""
+        return np.linalg.solve(self.rest_jacobian(), np.radians([*(aim_deg * np.asarray(across)), 0.0]))
 
     def _start_at(self, start_deg):
         """Put the simulation at the held start, at rest in time (t = 0, no velocities)."""
@@ -286,69 +290,101 @@ class ListingPlanner(SaccadePlanner):
         sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))))
 
     def _search_pulse_2d(self, make, guess, start_deg, target_deg, t0):
-        """Pulse duration with the smallest 2-D landing error, as SaccadePlanner._search_pulse in
-        1-D, on the same probe run and landings (_pulse_runs): the probe ends when the eye passes
-        the target along the movement, a landing where the 2-D speed falls below STOP_FRACTION of
-        the probe's peak; regula falsi (Illinois: the end kept twice has its error halved, so an
-        assumed error at the short end does not hold the search back) on the error along the
-        movement, at most max_trials landings;
-        the trial with the smallest 2-D error is kept."""
+        """Pulse duration and aim with the smallest 2-D landing error, the landing error taken
+        in polar form about the start: its component along the movement (the amplitude) is
+        zeroed by the pulse duration as SaccadePlanner._search_pulse does in 1-D (the same probe
+        run and landings, _pulse_runs, and the same secant, saccade._secant_in_bracket), its
+        direction error by turning the pulse (make's aim): a secant on the aims tried, the first
+        turn by the direction error itself (what the rest Jacobian predicts). The direction error
+        is the cross component scaled to the target's distance, cross x A / (A + along): a pulse
+        off by an angle lands off by that angle times the distance it went, whatever its length,
+        so the two unknowns are nearly independent. Each new aim is a new probe run. At most
+        max_trials landings; the trial with the smallest 2-D error is kept."""
         sim = self.sim
         target = np.radians(target_deg)
-        u = (target - np.radians(start_deg)) / np.linalg.norm(target - np.radians(start_deg))
+        shift = target - np.radians(start_deg)
+        amplitude = float(np.linalg.norm(shift))
+        u = shift / amplitude
+        across = np.array([-u[1], u[0]])
         dt = sim.dt
+        tol = np.radians(self.landing_tolerance_deg)
 
         def yaw_pitch():
             return fick_angles(sim.state.bodies[0].R)[:2]
 
-        try:
+        def probe(aim):
             self._start_at(start_deg)
             n_max, land, runs = self._pulse_runs(
-                make, t0, 2.5 * guess, gaze=yaw_pitch, speed=lambda g, g_prev: float(np.linalg.norm(g - g_prev)) / dt,
-                passed=lambda g: (g - target) @ u > 0)
+                lambda pulse_s: make(pulse_s, aim), t0, 2.5 * guess, gaze=yaw_pitch,
+                speed=lambda g, g_prev: float(np.linalg.norm(g - g_prev)) / dt, passed=lambda g: (g - target) @ u > 0)
+            return n_max, land, runs
 
-            def landing(n):
+        trials = []      # (n, aim deg, 2-D error rad, torsion rad)
+        along = {}       # n -> error along the movement (rad) of the last landing at n (the secant's)
+        direction = {}   # aim deg -> direction error (deg at the target's distance) of its last landing
+
+        try:
+            aim = 0.0
+            n_max, land, runs = probe(aim)
+            probes = [runs]
+
+            def trial(n):
                 land(n)
-                return yaw_pitch() - target, float(torsion(sim.state.bodies[0].R))
+                e = yaw_pitch() - target
+                trials.append((n, aim, e, float(torsion(sim.state.bodies[0].R))))
+                along[n] = float(e @ u)
+                direction[aim] = float(np.degrees(e @ across) * amplitude / (amplitude + e @ u))
+                return e
 
-            tol = np.radians(self.landing_tolerance_deg)
-            trials = {}
-
-            def along(n):
-                if n not in trials:
-                    trials[n] = landing(n)
-                return float(trials[n][0] @ u)
+            def turned():
+                """After a landing off in direction: the next aim and its probe run."""
+                nonlocal aim, n_max, land
+                if abs(direction[aim]) <= 0.5 * self.landing_tolerance_deg:
+                    return False
+                reach = 0.5 * np.degrees(amplitude)  # a safeguard: at most a half-amplitude turn
+                aim = float(np.clip(_secant_zero(direction), -reach, reach))
+                n_max, land, runs = probe(aim)
+                probes.append(runs)
+                return True
 
             n0 = int(np.ceil(t0 / dt)) + 1
             hi = n_max
-            if along(hi) >= 0:
-                lo, e_lo = n0, -np.linalg.norm(target - np.radians(start_deg))
-                n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
-                kept, scale_hi = None, 1.0  # Illinois: halve the end that stays put twice in a row
+            trial(hi)
+            if along[hi] >= 0:
+                lo, e_lo = n0, -amplitude
+                turned()  # the direction error hardly depends on the pulse's length: turn at once
+                n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1, n_max) if hi - lo > 1 else hi
                 while hi - lo > 1 and len(trials) < self.max_trials:
-                    e = along(n)
-                    if np.linalg.norm(trials[n][0]) <= tol:
+                    e = trial(n)
+                    if np.linalg.norm(e) <= tol:
                         break
-                    if e < 0:
-                        lo, e_lo = n, e
-                        scale_hi = scale_hi * 0.5 if kept == "hi" else 1.0
-                        kept = "hi"
+                    if along[n] < 0:
+                        lo, e_lo = n, along[n]
                     else:
                         hi = n
-                        e_lo = e_lo * 0.5 if kept == "lo" else e_lo
-                        kept, scale_hi = "lo", 1.0
-                    e_hi = along(hi) * scale_hi
-                    n = int(round(lo + (hi - lo) * (-e_lo) / (e_hi - e_lo)))
-                    n = min(max(n, lo + 1), hi - 1)
-                    if n in trials:
+                    n = _secant_in_bracket(along, lo, e_lo, hi)
+                    if not turned() and n in along:  # the interpolation repeats itself: halve instead
                         n = (lo + hi) // 2
-                        if n in trials:
+                        if n in along:
                             break
-            best = min(trials, key=lambda k: np.linalg.norm(trials[k][0]))
+                    n = min(n, n_max)
+            best = min(trials, key=lambda tr: np.linalg.norm(tr[2]))
         finally:
             sim.reset()
-        err = trials[best][0]
-        return best * dt - t0, {
-            "trials": [(k * dt - t0, *np.degrees(e).tolist()) for k, (e, _) in sorted(trials.items())],
+        n, aim, err, tors = best
+        return n * dt - t0, aim, {
+            "trials": [(k * dt - t0, *np.degrees(e).tolist(), a) for k, a, e, _ in trials],
             "converged": bool(np.linalg.norm(err) <= tol), "landing_error_deg": np.degrees(err).tolist(),
-            "landing_torsion_deg": float(np.degrees(trials[best][1])), "steps": runs["steps"]}
+            "landing_torsion_deg": float(np.degrees(tors)), "aim_deg": aim, "probes": len(probes),
+            "steps": sum(r["steps"] for r in probes)}
+
+
+def _secant_zero(errors):
+    """The next aim: the secant through the two aims whose errors are nearest zero; from one
+    aim, a turn by minus its error (the rest Jacobian's prediction: turning the pulse by x deg
+    moves the landing x deg)."""
+    near = sorted(errors, key=lambda a: abs(errors[a]))[:2]
+    if len(near) == 2 and errors[near[0]] != errors[near[1]]:
+        (a1, e1), (a2, e2) = ((a, errors[a]) for a in near)
+        return float(a1 - e1 * (a2 - a1) / (e2 - e1))
+    return float(near[0] - errors[near[0]])

@@ -6,6 +6,8 @@ Prints the figures and writes them to a JSON file.
 
     PYTHONPATH=. .venv/bin/python scripts/measure_listing.py --out listing.json
     PYTHONPATH=. .venv/bin/python scripts/measure_listing.py --parts saccades --out sacc.json
+    # plans of the reduced model run on the FE (the FE's landing against the plan's search)
+    PYTHONPATH=. .venv/bin/python scripts/measure_listing.py --parts saccades --plan-backend rom --out replay.json
 """
 import argparse
 import json
@@ -47,21 +49,23 @@ def static_point(planner, target):
             "static_solves": planner.static_solves - n0, "wall_s": time.perf_counter() - t0}
 
 
-def saccade(planner, start, target, after=0.2):
+def saccade(planner, start, target, after=0.2, replay=None):
     """Plan (with the pulse search) and run the planned profile from the held start for the
     pulse and `after` s; the landing is where the eye stops (speed below the planner's
-    STOP_FRACTION of the peak, as the search measures it)."""
+    STOP_FRACTION of the peak, as the search measures it). replay: a planner on another
+    Simulation (e.g. the FE) that runs the plan instead (from its own held start)."""
     from eye_orbit_core.saccade import STOP_FRACTION
-    sim = planner.sim
     t0, n0 = time.perf_counter(), planner.solves
     prof = planner.plan_shift(start, target)
     plan_s, plan_solves = time.perf_counter() - t0, planner.solves - n0
-    planner._start_at(start)
+    replay = replay or planner
+    sim = replay.sim
+    replay._start_at(start)
     rows = []
     t_end = prof.info["pulse_s"] + after
     while sim.t < t_end - 1e-12:
         sim.set_activations(prof(sim.t))
-        planner._step()
+        sim.step()
         o = sim.outputs()
         R = sim.state.bodies[0].R
         rows.append([sim.t, *np.degrees(o["fick"][:2]), np.degrees(torsion(R)),
@@ -75,7 +79,8 @@ def saccade(planner, start, target, after=0.2):
     stop = next((i for i in range(i_peak, len(speed)) if speed[i] < STOP_FRACTION * peak), len(speed) - 1)
     tens = {m: a[:, 4 + j] for j, m in enumerate(sim.muscles)}
     return {"start_deg": list(start), "target_deg": list(target), "pulse_s": prof.info["pulse_s"],
-            "bursts": prof.info["bursts"], "search": prof.info.get("search"),
+            "aim_deg": prof.info["aim_deg"], "bursts": prof.info["bursts"], "search": prof.info.get("search"),
+            "planned_on": planner.sim.backend, "run_on": sim.backend,
             "plan_wall_s": plan_s, "plan_fe_solves": plan_solves,
             "peak_speed_deg_s": float(peak), "offset_s": float(a[stop, 0]),
             "landing_deg": g[stop].tolist(), "landing_error_deg": (g[stop] - np.array(target)).tolist(),
@@ -97,6 +102,8 @@ def main():
     ap.add_argument("--model", default="coarse6")
     ap.add_argument("--parameter-set", default="calibrated")
     ap.add_argument("--backend", default="fe")
+    ap.add_argument("--plan-backend", default=None,
+                    help="plan the saccades on this backend (e.g. rom) and run the plans on --backend")
     ap.add_argument("--out", required=True)
     ap.add_argument("--parts", default="grid,reach,saccades", help="comma-separated: grid, reach, saccades")
     ap.add_argument("--grid", default=GRID, help="yaw:pitch points, deg (+left, +down)")
@@ -104,7 +111,8 @@ def main():
     ap.add_argument("--saccades", default=SACCADES, help="start>target pairs of yaw:pitch, deg")
     a = ap.parse_args()
     parts = set(a.parts.split(","))
-    res = {"model": a.model, "parameter_set": a.parameter_set, "backend": a.backend}
+    res = {"model": a.model, "parameter_set": a.parameter_set, "backend": a.backend,
+           "plan_backend": a.plan_backend or a.backend}
 
     def dump():
         with open(a.out, "w") as f:
@@ -131,9 +139,12 @@ def main():
                   f"max gaze error {worst:.4f} deg over {len(held)} of {len(res[part])} points", flush=True)
     if "saccades" in parts:
         res["saccades"] = []
+        replay = None
+        if a.plan_backend and a.plan_backend != a.backend:
+            replay, planner = planner, ListingPlanner(Simulation(a.model, a.parameter_set, backend=a.plan_backend))
         for pair in a.saccades.split(","):
             start, target = (tuple(float(v) for v in p.split(":")) for p in pair.split(">"))
-            rec = saccade(planner, start, target)
+            rec = saccade(planner, start, target, replay=replay)
             res["saccades"].append(rec)
             print("saccade", json.dumps({k: v for k, v in rec.items() if k != "trace"}), flush=True)
             dump()

@@ -1,14 +1,16 @@
 """The 3-D saccade planner (eye_orbit_core/planner3d.py) and the generator's (yaw, pitch) targets.
 
 Fast: the reciprocal increments, the step solver on a known smooth map (root, reach), the
-pulse-step's structure, the generator's wiring on stand-ins (six muscles: one 3-D plan per
+pulse-step's structure, the pulse search on a stand-in plant with a sideways pull, the generator's wiring on stand-ins (six muscles: one 3-D plan per
 shift; four recti: pairs superposed, yaw-only lists unchanged). Slow: one static step of the
 coarse six-muscle FE model on Listing's plane."""
 import numpy as np
 import pytest
 
+from eye_orbit_core.gaze import fick_angles, fick_matrix
+from eye_orbit_core.listing import listing_fick_roll
 from eye_orbit_core.planner3d import PAIRS, ListingPlanner
-from eye_orbit_core.saccade import ActivationProfile, OutOfRange, PulseStep
+from eye_orbit_core.saccade import STOP_FRACTION, ActivationProfile, OutOfRange, PulseStep
 
 SIX = ["LR", "MR", "SR", "IR", "SO", "IO"]
 REST6 = {"LR": 0.09, "MR": 0.08, "SR": 0.09, "IR": 0.08, "SO": 0.06, "IO": 0.05}
@@ -37,8 +39,6 @@ class MapPlanner(ListingPlanner):
 def test_the_planner_needs_the_obliques():
     with pytest.raises(ValueError, match=r"six-muscle.*missing \['IO', 'SO'\]"):
         ListingPlanner(StubSim(SIX[:4]))
-    with pytest.raises(ValueError, match="burst_share"):
-        ListingPlanner(StubSim(), burst_share=0.0)
 
 
 def test_reciprocal_increments_never_co_contract_beyond_rest():
@@ -80,27 +80,116 @@ def test_a_target_past_an_activation_bound_is_out_of_range_with_the_reach():
         p.step((1.0, 2.0, 3.0))
 
 
-def test_pulse_step_bursts_the_pairs_that_move_with_one_pulse_and_steps_the_others():
+def test_every_pair_pulses_in_proportion_to_its_step_change_with_one_pulse():
     p = ListingPlanner(StubSim(), search=False)
     steps = {(0.0, 0.0): np.zeros(3), (-10.0, -10.0): np.array([-0.07, 0.05, -0.01])}
     p.step = lambda t: (steps[tuple(t)].copy(), p.increments_to_activations(steps[tuple(t)]))
     prof = p.plan_shift((0.0, 0.0), (-10.0, -10.0), t0=0.01)
     assert isinstance(prof, ActivationProfile) and set(prof.segments) == set(SIX)
-    step = p.increments_to_activations(steps[(-10.0, -10.0)])
+    k1 = steps[(-10.0, -10.0)]
+    step = p.increments_to_activations(k1)
     extra = p.burst_activation(np.hypot(10, 10), 0.0)
     segs = prof.segments
     assert all(isinstance(s, PulseStep) for s in segs.values())
     assert len({s.t1 for s in segs.values()}) == 1 and len({s.t0 for s in segs.values()}) == 1
-    # MR (gaze right, left eye) and SR (up) burst, the larger change with the whole burst
+    # the pulse is the step change's pattern of increments, the largest scaled to the 1-D burst
+    rest = p.sim.rest_activations
     assert segs["MR"].pulse == pytest.approx(step["MR"] + extra) and segs["LR"].pulse == 0.0
     assert segs["SR"].pulse == pytest.approx(step["SR"] + extra * 0.05 / 0.07) and segs["IR"].pulse == 0.0
-    # the obliques change by 1/7 of the largest (below burst_share): they step at the onset
-    assert segs["IO"].pulse == pytest.approx(step["IO"]) and segs["SO"].pulse == pytest.approx(step["SO"])
-    assert set(prof.info["bursts"]) == {"LR/MR", "SR/IR"}
+    # the obliques change by 1/7 of the largest: a pulse of 1/7 the burst, not a step at the onset
+    k_t = 0.01 + extra / 7
+    assert segs["IO"].pulse == pytest.approx(rest["IO"] + k_t) and segs["SO"].pulse == pytest.approx(
+        max(0.0, rest["SO"] - k_t))
+    assert prof.info["bursts"]["SO/IO"]["agonist"] == "IO" and prof.info["aim_deg"] == 0.0
     t = prof.end + 1e-3
     assert prof(t) == pytest.approx(step, abs=1e-4) and prof(0.0) == pytest.approx(p.sim.rest_activations)
     with pytest.raises(ValueError, match="same gaze"):
         p.plan_shift((1.0, 1.0), (1.0, 1.0))
+
+
+class PlantSim(StubSim):
+    """A first-order eye for the pulse search: (yaw, pitch, torsion) relaxes with TAU toward
+    the coupled map (MapPlanner.A) of each pair's reciprocal part of the activations, plus a yaw
+    pull of the vertical recti's co-activation: in a downward pulse the IR bursts while the SR
+    is silenced, and the pair's sum, zero in every reciprocal step, pulls the eye sideways
+    (the coupling the 3-D planner's vertical saccade shows). Statics are the map's, dynamics
+    are not straight."""
+    TAU = 0.06
+    CROSS = -0.06  # rad of yaw per unit of SR + IR co-activation
+
+    class State:
+        def __init__(self, theta, t):
+            self.theta, self.t = theta.copy(), t
+            self.bodies = [self]
+
+        @property
+        def R(self):
+            yaw, pitch, tors = self.theta
+            return fick_matrix(yaw, pitch, listing_fick_roll(yaw, pitch) + tors)
+
+        def copy(self):
+            return PlantSim.State(self.theta, self.t)
+
+    def __init__(self):
+        super().__init__()
+        self.rest_state = self.State(np.zeros(3), 0.0)
+        self.reset()
+
+    @property
+    def t(self):
+        return self.state.t
+
+    def reset(self):
+        self.state, self.acts = self.rest_state.copy(), dict(self.rest_activations)
+
+    def snapshot(self):
+        return self.state.copy(), dict(self.acts)
+
+    def restore(self, snap):
+        self.state, self.acts = snap[0].copy(), dict(snap[1])
+
+    def set_activations(self, a):
+        self.acts.update(a)
+
+    def step(self):
+        rest, a = self.rest_activations, self.acts
+        k = np.array([((a[m] - rest[m]) - (a[n] - rest[n])) / 2 for m, n in PAIRS])
+        co_vertical = (a["SR"] - rest["SR"]) + (a["IR"] - rest["IR"])
+        goal = MapPlanner.A @ np.tanh(1.5 * k) / 1.5 + np.array([self.CROSS * co_vertical, 0.0, 0.0])
+        s = self.state
+        self.state = self.State(s.theta + (goal - s.theta) * (1.0 - np.exp(-self.dt / self.TAU)), s.t + self.dt)
+
+
+def landing(sim, prof, t_end=0.15):
+    """Where the eye stops under `prof` from rest (speed below STOP_FRACTION of its peak), deg."""
+    sim.reset()
+    g = [np.zeros(2)]
+    while sim.t < t_end:
+        sim.set_activations(prof(sim.t))
+        sim.step()
+        g.append(np.degrees(fick_angles(sim.state.R)[:2]))
+    g = np.array(g)
+    speed = np.linalg.norm(np.diff(g, axis=0), axis=1)  # speed[i]: the step to g[i + 1]
+    peak = int(speed.argmax())
+    return g[1 + next(i for i in range(peak, len(speed)) if speed[i] < STOP_FRACTION * speed[peak])]
+
+
+def test_the_pulse_search_lands_a_vertical_saccade_on_both_components():
+    """Down 15 deg on the plant whose vertical burst pulls the eye sideways: the landing's cross
+    component is zeroed by turning the pulse, its along component by the pulse's length with
+    the 1-D planner's secant, within the planner's 0.25 deg in a few landings."""
+    sim = PlantSim()
+    p = MapPlanner(sim, slide_tau=0.01)  # a slide as fast as this plant (the eye's creeps for ~0.2 s)
+    prof = p.plan_shift((0.0, 0.0), (0.0, 15.0))
+    search = prof.info["search"]
+    first = search["trials"][0]  # the bracket's long pulse, not turned: off across the movement
+    assert abs(first[1]) > 0.5, search["trials"]
+    assert search["converged"] and len(search["trials"]) <= 4, search["trials"]
+    assert first[3] == 0.0 and prof.info["aim_deg"] == search["aim_deg"] != 0.0
+    # the plan, run again from rest, lands where the search says, within 0.25 deg of the target
+    g = landing(sim, prof)
+    assert np.allclose(g - [0.0, 15.0], search["landing_error_deg"], atol=1e-9)
+    assert np.hypot(*(g - [0.0, 15.0])) <= 0.25, g
 
 
 # ------------------------------------------------------------------ generator (stand-ins)
