@@ -15,7 +15,7 @@ in the cache dir), with --energy-tol / --ecsw-tol. Sequence A is in that trainin
 numba and BLAS run one thread, as in the integrator.
 
 Run: .venv/bin/python benchmarks/bench_rom_step.py [--sequence A|B|C] [--steps N] [--rom PATH]
-     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--variants realtime,simulation,full] [--components] [--profile]
+     [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--variants realtime,simulation,full,rtol1e-5,tight] [--components] [--profile]
      [--rom-only]
 """
 import argparse
@@ -269,7 +269,8 @@ def main():
                     help="comma-separated ROM configurations, each stepped on the sequence: realtime "
                          "(reduced.integrator.REALTIME_NEWTON, tangent without the groups' volume Hessians), "
                          "simulation (the FE Simulation's Newton settings, exact tangent), full (simulation "
-                         "without tangent reuse)")
+                         "without tangent reuse), rtol1e-5 (realtime with its tolerances before 2026-12-22), "
+                         "tight (realtime solved to rtol 1e-10)")
     ap.add_argument("--profile", action="store_true", help="cProfile of the ROM steps")
     ap.add_argument("--rom-only", action="store_true", help="skip the FE run (development; no comparison)")
     ap.add_argument("--components", action="store_true",
@@ -291,7 +292,10 @@ def main():
     from dataclasses import replace
     from eye_orbit_core.reduced.integrator import REALTIME_NEWTON
     configs = {"realtime": (REALTIME_NEWTON, False), "simulation": (sim._newton, True),
-               "full": (replace(sim._newton, reuse_tangent=False), True)}
+               "full": (replace(sim._newton, reuse_tangent=False), True),
+               # REALTIME_NEWTON's tolerances before 2026-12-22, and a solve to round-off
+               "rtol1e-5": (replace(REALTIME_NEWTON, rtol=1e-5, increment_tol=1e-3), False),
+               "tight": (replace(REALTIME_NEWTON, rtol=1e-10, increment_tol=1e-8, max_iterations=80), False)}
     variants = args.variants.split(",")
     for v in variants:
         if v not in configs:

@@ -18,6 +18,12 @@ from .integrators import NewtonSettings
 from .movements import THRESHOLD
 
 EDGE = 2e-3  # s, rise/fall time of every activation change
+# The planner's static solves: it needs their gaze to its 0.05 deg tolerance, so Newton's default
+# 1e-8 is three orders tighter than it can use; at 1e-6 (increments 1e-4) the held gaze moves
+# by less than 1e-5 deg and a solve on the reduced model costs about a third less
+# (docs/benchmarks.md, the reduced model, 2026-12-22).
+STATIC_RTOL = 1e-6
+STATIC_INCREMENT_TOL = 1e-4
 
 # agonist / antagonist of each direction, in the orbit frame of the eye (REP-103: +yaw = left)
 _HORIZONTAL = {"left": {"left": ("LR", "MR"), "right": ("MR", "LR")},
@@ -251,7 +257,8 @@ class SaccadePlanner:
         # on a reduced model, modified Newton with secant updates: its tangent costs several
         # residuals (2.4x less CPU per solve on the coarse eye, the same gaze to 1e-6 deg)
         reduced = getattr(sim, "backend", "fe") == "rom"
-        solver = sim.static_solver(NewtonSettings(max_iterations=40, shift_indefinite=True, reuse_tangent=reduced,
+        solver = sim.static_solver(NewtonSettings(rtol=STATIC_RTOL, increment_tol=STATIC_INCREMENT_TOL,
+                                                  max_iterations=40, shift_indefinite=True, reuse_tangent=reduced,
                                                   reuse_ratio=0.5))
         with m.driven_by(ramp(start, activations)):
             s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)

@@ -332,7 +332,7 @@ def test_simulation_snapshot_restore_reset_and_failed_step(rom_pair):
     assert again[0] == again[1]  # bit for bit
     # the same activations; the gaze within Newton's tolerance (the continued run reused its
     # factorization, a restore starts a fresh integrator; REALTIME_NEWTON keeps the gaze within
-    # 1e-5 deg of a 1e-10 solve, 1e-7 in quaternion components)
+    # 1e-4 deg of a 1e-10 solve; these few steps agree to 1e-7 in quaternion components)
     assert [a[1:] for a in again[0]] == [f[1:] for f in first]
     assert np.allclose([a[0] for a in again[0]], [f[0] for f in first], rtol=0, atol=1e-7)
     act = sim.activations

@@ -83,7 +83,8 @@ def test_reset_and_restore_repeat_a_run_exactly(fe_run, rom_file):
         assert np.array_equal(a["quaternion_xyzw"], b["quaternion_xyzw"])
         assert a["muscle_tension"] == b["muscle_tension"]
     # a restored run starts with a fresh integrator (no kept tangent), as the FE's: the same to
-    # the Newton tolerance, not bit for bit (REALTIME_NEWTON: within 1e-5 deg of a 1e-10 solve)
+    # the Newton tolerance, not bit for bit (REALTIME_NEWTON: 6e-5 deg from a 1e-10 solve on the
+    # step bench's sequence; these few steps agree far closer)
     for a, b in zip(later, later_again):
         assert np.degrees(np.abs(a["fick"] - b["fick"])).max() < 1e-5
 

@@ -12,11 +12,12 @@ SHIFT_LEVELS = (0.0, 1e-3, 1e-2, 1e-1, 1.0)  # as linear.SHIFT_LEVELS: K + s dia
 # tangent costs several residual evaluations and its factorization is free, so the kept inverse
 # is improved by secant updates (SecantSolver) and refactored only when an iteration reduces the
 # residual by less than half. The residual tolerance is relative to the FE's force level at rest
-# (ReducedProblem.force_scale); the increment test asks the last correction to be 1e-3 of the
-# step's change. Together they move the coarse eye's gaze by less than 1e-5 deg from a 1e-10
-# solve (benchmarks/bench_rom_step.py), four orders of magnitude below the reduced model's own
-# error against the FE.
-REALTIME_NEWTON = NewtonSettings(rtol=1e-5, increment_tol=1e-3, reuse_tangent=True, reuse_ratio=0.5,
+# (ReducedProblem.force_scale), 1e-4 of it; the increment test asks the last correction to be
+# 1e-2 of the step's change. Together they move the coarse eye's gaze by 6e-5 deg from a 1e-10
+# solve on the bench's sequence (benchmarks/bench_rom_step.py --variants realtime,tight), over
+# three orders of magnitude below the reduced model's own error against the FE, with 7 % fewer
+# evaluations than at 1e-5 / 1e-3.
+REALTIME_NEWTON = NewtonSettings(rtol=1e-4, increment_tol=1e-2, reuse_tangent=True, reuse_ratio=0.5,
                                  shift_indefinite=True, max_iterations=40)
 
 
