@@ -14,8 +14,13 @@ arithmetic.
 import numba as nb
 import numpy as np
 
-# error_model="numpy": an inverted element gives inf/nan (which Newton rejects), not an exception
-_njit = nb.njit(cache=True, fastmath=False, error_model="numpy")
+# error_model="numpy": an inverted element gives inf/nan (which Newton rejects), not an exception.
+# inline="always": these helpers and the material laws built on them (material_kernels) are
+# merged into each element kernel that calls them, so the per-element calls pass no array
+# structs: a reduced residual evaluation 15 % faster, results bit for bit the same, at the price
+# of about 40 s more compilation on a fresh checkout (docs/benchmarks.md, 2026-12-22). Inlining
+# the element kernels themselves too made a cold compile of the reduced model take 7 minutes.
+_njit = nb.njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 
 
 @_njit
