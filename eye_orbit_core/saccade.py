@@ -20,7 +20,7 @@ from .movements import THRESHOLD
 EDGE = 2e-3  # s, rise/fall time of every activation change
 # The planner's static solves: it needs their gaze to its 0.05 deg tolerance, so Newton's default
 # 1e-8 is three orders tighter than it can use; at 1e-6 (increments 1e-4) the held gaze moves
-# by less than 1e-5 deg and a solve on the reduced model costs about a third less
+# by less than 1e-5 deg and the static solves on the reduced model cost about 30 % less
 # (docs/benchmarks.md, the reduced model, 2026-12-22).
 STATIC_RTOL = 1e-6
 STATIC_INCREMENT_TOL = 1e-4

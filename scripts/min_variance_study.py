@@ -93,7 +93,7 @@ def plan(steps, rest, target_deg, T, ks, kc):
             "u": {m: u[i * nb:(i + 1) * nb] for i, m in enumerate(names)}, "gaze_deg": x, "hold_k": k}
 
 
-def run_on_model(sim, best, dt):
+def run_on_model(sim, best):
     """The command (excitations, BLOCK-step samples, then the hold) on the simulation itself."""
     sim.reset()
     names = list(best["u"])
@@ -141,13 +141,13 @@ def main():
         print(f"{A:g} deg: optimal T {best['T_ms']} ms; peak speed {v[peak]:.0f} deg/s at {peak + 1} ms; "
               f"{ag} command max {best['u'][ag].max():.2f}, {ant} max {best['u'][ant].max():.2f}; expected error "
               f"over T: " + " ".join(f"{p['T_ms']}:{p['expected_error_deg2']:.3g}" for p in plans), flush=True)
-        report["amplitudes"].append({"amplitude_deg": A, "optimal_T_ms": best["T_ms"], "peak_speed_deg_s": float(v[peak]),
-                                     "peak_at_ms": peak + 1,
+        report["amplitudes"].append({"amplitude_deg": A, "optimal_T_ms": best["T_ms"],
+                                     "peak_speed_deg_s": float(v[peak]), "peak_at_ms": peak + 1,
                                      "cost_over_T": {p["T_ms"]: p["expected_error_deg2"] for p in plans}})
         if A == 10:
             best10 = best
     if best10 is not None:
-        m = run_on_model(sim, best10, sim.dt)
+        m = run_on_model(sim, best10)
         if m:
             print(f"the 10 deg command on the {args.backend} itself: {m['amplitude_deg']:.2f} deg, duration "
                   f"{m['duration_ms']:.0f} ms, peak {m['peak_velocity_deg_s']:.0f} deg/s")

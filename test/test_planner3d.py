@@ -1,9 +1,10 @@
 """The 3-D saccade planner (eye_orbit_core/planner3d.py) and the generator's (yaw, pitch) targets.
 
 Fast: the reciprocal increments, the step solver on a known smooth map (root, reach), the
-pulse-step's structure, the pulse search on a stand-in plant with a sideways pull, the generator's wiring on stand-ins (six muscles: one 3-D plan per
-shift; four recti: pairs superposed, yaw-only lists unchanged). Slow: one static step of the
-coarse six-muscle FE model on Listing's plane."""
+pulse-step's structure, the pulse search on a stand-in plant with a sideways pull, the
+generator's wiring on stand-ins (six muscles: one 3-D plan per shift; four recti: pairs
+superposed, yaw-only lists unchanged). Slow: one static step of the coarse six-muscle FE model
+on Listing's plane."""
 import numpy as np
 import pytest
 
