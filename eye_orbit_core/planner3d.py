@@ -40,7 +40,7 @@ from .equilibrium import ramp
 from .gaze import fick_angles
 from .integrators import ConvergenceError, NewtonSettings
 from .listing import torsion
-from .saccade import (ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _secant_in_bracket,
+from .saccade import (ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _secant_in_bracket, _secant_root,
                       direction_vector, main_sequence_duration)
 
 __all__ = ["PAIRS", "ListingPlanner"]
@@ -313,11 +313,11 @@ class ListingPlanner(SaccadePlanner):
             return fick_angles(sim.state.bodies[0].R)[:2]
 
         def probe(aim):
+            """One probe run of the pulse turned by `aim` from the held start: (n_max, land, runs)."""
             self._start_at(start_deg)
-            n_max, land, runs = self._pulse_runs(
+            return self._pulse_runs(
                 lambda pulse_s: make(pulse_s, aim), t0, 2.5 * guess, gaze=yaw_pitch,
                 speed=lambda g, g_prev: float(np.linalg.norm(g - g_prev)) / dt, passed=lambda g: (g - target) @ u > 0)
-            return n_max, land, runs
 
         trials = []      # (n, aim deg, 2-D error rad, torsion rad)
         along = {}       # n -> error along the movement (rad) of the last landing at n (the secant's)
@@ -383,8 +383,8 @@ def _secant_zero(errors):
     """The next aim: the secant through the two aims whose errors are nearest zero; from one
     aim, a turn by minus its error (the rest Jacobian's prediction: turning the pulse by x deg
     moves the landing x deg)."""
-    near = sorted(errors, key=lambda a: abs(errors[a]))[:2]
-    if len(near) == 2 and errors[near[0]] != errors[near[1]]:
-        (a1, e1), (a2, e2) = ((a, errors[a]) for a in near)
-        return float(a1 - e1 * (a2 - a1) / (e2 - e1))
-    return float(near[0] - errors[near[0]])
+    aim = _secant_root(errors)
+    if aim is None:
+        aim = min(errors, key=lambda a: abs(errors[a]))
+        aim -= errors[aim]
+    return float(aim)

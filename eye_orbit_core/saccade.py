@@ -186,13 +186,20 @@ def _secant_in_bracket(trials, lo, e_lo, hi):
     falsi alone keeps the assumed end e(lo) = -amplitude while every trial overshoots, and
     creeps toward the root a step or two a trial (its 6 trials left a 10 deg saccade 0.7 deg
     long on the reduced model; the secant lands it in 3)."""
-    near = sorted(trials, key=lambda k: abs(trials[k]))[:2]
-    if len(near) == 2 and trials[near[0]] != trials[near[1]]:
-        (n1, e1), (n2, e2) = ((k, trials[k]) for k in near)
-        n = n1 - e1 * (n2 - n1) / (e2 - e1)
-    else:
+    n = _secant_root(trials)
+    if n is None:
         n = lo + (hi - lo) * (-e_lo) / (trials[hi] - e_lo)
     return min(max(int(round(n)), lo + 1), hi - 1)
+
+
+def _secant_root(errors):
+    """Root of the secant through the two points of {x: error} whose errors are nearest zero,
+    or None while there are not two distinct ones."""
+    near = sorted(errors, key=lambda k: abs(errors[k]))[:2]
+    if len(near) == 2 and errors[near[0]] != errors[near[1]]:
+        (x1, e1), (x2, e2) = ((k, errors[k]) for k in near)
+        return x1 - e1 * (x2 - x1) / (e2 - e1)
+    return None
 
 
 class SaccadePlanner:
