@@ -279,15 +279,7 @@ class ListingPlanner(SaccadePlanner):
 
     def _start_at(self, start_deg):
         """Put the simulation at the held start, at rest in time (t = 0, no velocities)."""
-        sim = self.sim
-        sim.reset()
-        if self._key(start_deg) == (0.0, 0.0):
-            return
-        s = self.static_of(start_deg)
-        s.t = 0.0
-        for name in ("v", "vdot", "a"):
-            getattr(s, name)[:] = 0.0
-        sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))))
+        self._start_held(None if self._key(start_deg) == (0.0, 0.0) else self.static_of(start_deg))
 
     def _search_pulse_2d(self, make, guess, start_deg, target_deg, t0):
         """Pulse duration and aim with the smallest 2-D landing error, the landing error taken

@@ -213,9 +213,10 @@ class SaccadePlanner:
       brainstem's burst neurons grows with the saccade's size and saturates (Van Gisbergen et
       al. 1981), and in a viscous plant the peak velocity follows the pulse force above the step,
       so the burst saturates with the scale of the main sequence's velocity. The pulse duration
-      is searched on the FE model so that the eye lands on the target (`_search_pulse`; from
-      rest only; from another held position, or with search=False, it is `pulse_fraction` x the
-      main-sequence duration); then both muscles slide to the step with time constant `slide_tau`.
+      is searched on the model so that the eye lands on the target (`_search_pulse`, from the
+      held start: rest, or the start's static equilibrium; with search=False it is
+      `pulse_fraction` x the main-sequence duration); then both muscles slide to the step with
+      time constant `slide_tau`.
     Nothing is tuned per amplitude: the burst law, slide_tau and the search rule are the same
     for all (burst_gain and slide_tau were set once, on the 14 deg saccade, docs/validation.md).
     progress(k) is called after each FE solve of the planning (static solve or time step; k
@@ -239,6 +240,7 @@ class SaccadePlanner:
         self.slide_tau = float(slide_tau)
         self.tolerance = np.radians(tolerance_deg)
         self._steps = {}
+        self._held = {}  # the steps' static equilibria (None: rest), where a search starts from
         self._last_static = None  # (activations, state) of the last static solve
         self.static_solves = 0
         self.solves = 0  # static solves and time steps: what progress(k) counts
@@ -297,6 +299,7 @@ class SaccadePlanner:
         target = np.radians(abs(target_deg)) * sign
         if abs(target_deg) < 1e-9:
             self._steps[key] = dict(self.sim.rest_activations)
+            self._held[key] = None  # rest
             return dict(self.sim.rest_activations)
         kmax = 1.0 - self.sim.rest_activations[ag]
         ks, gs = [0.0], [0.0]  # k -> gaze component (rest is primary)
@@ -324,6 +327,7 @@ class SaccadePlanner:
             raise OutOfRange(f"no step activation found for {target_deg:.2f} deg in 12 static solves")
         out = self._reciprocal(ag, ant, k)
         self._steps[key] = out
+        self._held[key] = self._last_static[1]  # the equilibrium of the last solve: this step's
         return dict(out)
 
     # ------------------------------------------------------------------ dynamics
@@ -357,10 +361,10 @@ class SaccadePlanner:
             segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
             return ActivationProfile(segs, dict(info, pulse_s=pulse_s))
 
-        if not self.search or abs(start_deg) > 1e-9:
-            # the dynamic search starts from rest; from other positions the rule is used
+        if not self.search:
             return make(guess)
-        pulse_s, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0)
+        held = self._held[(direction in ("left", "right"), round(float(start_deg), 4))]
+        pulse_s, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0, held)
         prof = make(pulse_s)
         prof.info["search"] = report
         return prof
@@ -408,8 +412,22 @@ class SaccadePlanner:
                 g_prev = g
         return n_max, land, runs
 
-    def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0):
-        """Pulse duration that lands the eye on the target: one probe run holds the pulse and
+    def _start_held(self, state):
+        """Put the simulation at a held static equilibrium (None: rest), at rest in time
+        (t = 0, no velocities): where a saccade's search starts."""
+        sim = self.sim
+        sim.reset()
+        if state is None:
+            return
+        s = state.copy()
+        s.t = 0.0
+        for name in ("v", "vdot", "a"):
+            getattr(s, name)[:] = 0.0
+        sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))))
+
+    def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0, held=None):
+        """Pulse duration that lands the eye on the target, from the held equilibrium `held`
+        (None: rest): one probe run holds the pulse and
         keeps the state at every step; each candidate duration restarts from its snapshot and
         runs the slide-step until the eye stops (at most `settle` s); the landing error (gaze
         there minus target) is zeroed by a safeguarded secant on the step grid
@@ -419,7 +437,7 @@ class SaccadePlanner:
         sign = 1.0 if direction in ("left", "down") else -1.0
         target = np.radians(target_deg)
         dt = sim.dt
-        sim.reset()
+        self._start_held(held)
         try:
             n_max, land, runs = self._pulse_runs(
                 make, t0, 2.5 * guess, gaze=lambda: sim.model.gaze(sim.state)["fick_rad"][axis],

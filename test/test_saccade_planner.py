@@ -63,3 +63,78 @@ def test_fat_behind_the_globe_follows_about_half_the_rotation(sim):
     assert abs(far["fraction_3d_mean"]) < near["fraction_3d_mean"] / 3
     for g in r["gaze_positions"]:
         assert abs(abs(g["eye_rotation_rad"]) - np.radians(10.0)) < np.radians(0.06)
+
+
+@pytest.fixture(scope="module")
+def rom_sim():
+    return Simulation("coarse", "calibrated", backend="rom")  # the shipped reduced model
+
+
+def _stop(sim, prof, axis, t_end=0.2):
+    """Gaze (deg) where the eye stops under `prof` from where the simulation is (speed below
+    the planner's STOP_FRACTION of its peak), and the largest excursion from the start."""
+    from eye_orbit_core.saccade import STOP_FRACTION
+    g = [np.degrees(sim.model.gaze(sim.state)["fick_rad"][axis])]
+    while sim.t < t_end:
+        sim.set_activations(prof(sim.t))
+        sim.step()
+        g.append(np.degrees(sim.model.gaze(sim.state)["fick_rad"][axis]))
+    g = np.array(g)
+    speed = np.abs(np.diff(g))
+    peak = int(speed.argmax())
+    return g[1 + next(i for i in range(peak, len(speed)) if speed[i] < STOP_FRACTION * speed[peak])], g
+
+
+def test_a_return_saccade_is_searched_from_its_held_start(rom_sim):
+    """10 deg back to primary from 10 deg right: the pulse search runs from the static equilibrium
+    of the start (it used to run from rest only, and the rule's pulse overshot primary by 3.7 deg
+    in the node): it lands within 0.5 deg of primary, and the plan, replayed from the held start,
+    stops where the search says."""
+    sim = rom_sim
+    planner = SaccadePlanner(sim)
+    prof = planner.plan(10.0, "left", start_deg=-10.0, t0=0.005)
+    search = prof.info["search"]
+    assert abs(search["landing_error_deg"]) <= 0.5, search
+    planner._start_held(planner._held[(True, -10.0)])
+    assert np.degrees(sim.model.gaze(sim.state)["fick_rad"][0]) == pytest.approx(-10.0, abs=0.06)
+    stop, _ = _stop(sim, prof, 0)
+    assert stop == pytest.approx(search["landing_error_deg"], abs=0.15)  # target 0: the error is the gaze
+    assert abs(stop) <= 0.5, stop
+
+
+def test_reduced_static_solves_with_the_cheap_tangent_reach_the_exact_ones_equilibrium(rom_sim):
+    """The planner's static solves on the reduced model use the stepper's tangent (without the
+    groups' volume Hessians) and fall back to the exact one where Newton fails: both reach the
+    same equilibrium, within the planner's static tolerance."""
+    from eye_orbit_core.equilibrium import ramp
+    from eye_orbit_core.integrators import ConvergenceError, NewtonSettings
+    sim = rom_sim
+    r = sim.rest_activations
+    hold = dict(r, LR=r["LR"] + 0.15, MR=max(0.0, r["MR"] - 0.15))
+    settings = NewtonSettings(rtol=1e-6, increment_tol=1e-4, max_iterations=40, shift_indefinite=True,
+                              reuse_tangent=True, reuse_ratio=0.5)
+
+    def solve(solver):
+        s = sim.rest_state.copy()
+        s.t = 0.0
+        with sim.model.driven_by(ramp(r, hold)):
+            s = solver.solve(s, 1.0, steps=1)
+        return np.degrees(sim.model.gaze(s)["fick_rad"][:2])
+
+    exact = solve(sim.static_solver(settings))
+    cheap = sim.static_solver(settings)
+    cheap.exact_tangent = False
+    assert exact[0] > 5.0  # the LR turns a left eye to the left (+yaw)
+    assert np.allclose(solve(cheap), exact, atol=1e-4)
+    assert cheap._factored_with is False  # the cheap tangent did it
+    failing = sim.static_solver(settings)
+    failing.exact_tangent = False
+    solve_with = failing._solve_with
+
+    def cheap_fails(volume_hessian, *args):
+        if not volume_hessian:
+            raise ConvergenceError("stand-in for a stalled cheap solve")
+        return solve_with(volume_hessian, *args)
+    failing._solve_with = cheap_fails
+    assert np.allclose(solve(failing), exact, atol=1e-4)
+    assert failing._factored_with is True

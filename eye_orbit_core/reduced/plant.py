@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..integrators import StaticSolver
+from ..integrators import ConvergenceError, StaticSolver
 from .integrator import REALTIME_NEWTON, ReducedGeneralizedAlpha, SecantSolver
 from .outputs import region_elements
 from .reduced_model import ReducedModel
@@ -41,24 +41,42 @@ def file_sha256(path):
 class ReducedStaticSolver(StaticSolver):
     """StaticSolver on a ReducedProblem: dense solver with secant updates (used when the settings
     reuse the tangent: a reduced tangent costs several residuals, its factorization nothing);
-    prescribed values are constants of u_rest, so there is nothing to predict."""
+    prescribed values are constants of u_rest, so there is nothing to predict.
 
-    def __init__(self, reduced_problem, settings=None, max_cuts=6):
+    exact_tangent: the full tangent (the groups' volume Hessians too), or False: the stepper's
+    tangent without them first, a quarter of the cost per tangent and as many iterations at the
+    planner's tolerances (docs/rom.md), and the full tangent only where that fails."""
+
+    def __init__(self, reduced_problem, settings=None, max_cuts=6, exact_tangent=True):
         super().__init__(reduced_problem, settings, max_cuts)
         self.solver = SecantSolver(self.settings.shift_indefinite)
+        self.exact_tangent = exact_tangent
+        self._factored_with = None  # which tangent the kept inverse is of
 
     def _predict(self, trial, t):
         pass
 
-    def solve(self, *args, **kwargs):
-        """The static solve with the full tangent (the groups' volume Hessians too): the stepper
-        leaves them out (the mass dominates its tangent), but without them the static Newton
-        converges only linearly (a 25 deg hold of coarse6 at 40 modes stalled at 8e-8 against a
-        tolerance of 1.7e-9 after 40 iterations; with them it converges)."""
+    def solve(self, state, t_end=None, steps=1):
+        """The static solve with the full tangent: the stepper leaves the volume Hessians out
+        (the mass dominates its tangent), but without them the static Newton converges only
+        linearly (a 25 deg hold of coarse6 at 40 modes stalled at 8e-8 against a tolerance of
+        1.7e-9 after 40 iterations; with them it converges). Without exact_tangent the cheap
+        tangent is tried first."""
+        if not self.exact_tangent:
+            try:
+                return self._solve_with(False, state, t_end, steps)
+            except ConvergenceError:
+                pass
+        return self._solve_with(True, state, t_end, steps)
+
+    def _solve_with(self, volume_hessian, state, t_end, steps):
         pb = self.problem
-        kept, pb.volume_hessian = pb.volume_hessian, True
+        if volume_hessian != self._factored_with:
+            self.solver._tag = None  # a kept inverse of the other tangent is not reused
+        self._factored_with = volume_hessian
+        kept, pb.volume_hessian = pb.volume_hessian, volume_hessian
         try:
-            return super().solve(*args, **kwargs)
+            return super().solve(state, t_end, steps)
         finally:
             pb.volume_hessian = kept
 
@@ -113,8 +131,8 @@ class ReducedEye:
         """Generalized-alpha on the reduced system; newton None: REALTIME_NEWTON."""
         return ReducedGeneralizedAlpha(self.problem, rho_inf, newton or REALTIME_NEWTON, max_cuts=max_cuts)
 
-    def static_solver(self, settings=None, max_cuts=6):
-        return ReducedStaticSolver(self.problem, settings, max_cuts)
+    def static_solver(self, settings=None, max_cuts=6, exact_tangent=True):
+        return ReducedStaticSolver(self.problem, settings, max_cuts, exact_tangent)
 
     def full_state(self, state):
         return self.problem.lift(state)
