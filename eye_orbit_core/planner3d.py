@@ -40,8 +40,8 @@ from .equilibrium import ramp
 from .gaze import fick_angles
 from .integrators import ConvergenceError, NewtonSettings
 from .listing import torsion
-from .saccade import (ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _secant_in_bracket, _secant_root,
-                      direction_vector, main_sequence_duration)
+from .saccade import (PROBE_SPAN, ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _secant_in_bracket,
+                      _secant_root, direction_vector, main_sequence_duration)
 
 __all__ = ["PAIRS", "ListingPlanner"]
 
@@ -308,7 +308,7 @@ class ListingPlanner(SaccadePlanner):
             """One probe run of the pulse turned by `aim` from the held start: (n_max, land, runs)."""
             self._start_at(start_deg)
             return self._pulse_runs(
-                lambda pulse_s: make(pulse_s, aim), t0, 2.5 * guess, gaze=yaw_pitch,
+                lambda pulse_s: make(pulse_s, aim), t0, PROBE_SPAN * guess, gaze=yaw_pitch,
                 speed=lambda g, g_prev: float(np.linalg.norm(g - g_prev)) / dt, passed=lambda g: (g - target) @ u > 0)
 
         trials = []      # (n, aim deg, 2-D error rad, torsion rad)

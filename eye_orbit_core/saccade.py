@@ -166,6 +166,12 @@ BURST_SCALE_DEG = 10.0
 # soft tissues creep for ~0.2 s), 100 ms overshot by 2.6 deg; 40 ms: 0.8 deg (docs/validation.md)
 SLIDE_TAU = 0.040
 
+# the probe run of a pulse search holds the pulse for at most PROBE_SPAN x the rule's duration
+# (pulse_fraction x the main sequence's): at 2.5 the 20 deg saccades to the right, up and down of
+# the reduced coarse eye fell 0.3-1.2 deg short with the longest pulse (98 ms); at 4 they land
+# within 0.13 deg with pulses of 109-132 ms, twice a human's (the plant is slow, issue 15), and
+# 30 deg ones still fall 5.4-5.6 deg short (docs/validation.md)
+PROBE_SPAN = 4.0
 STOP_FRACTION = THRESHOLD  # the eye has stopped below this fraction of its peak speed, as movements.py measures
 
 
@@ -354,18 +360,20 @@ class SaccadePlanner:
                 "burst_gain": self.burst_gain, "burst_scale_deg": self.burst_scale_deg,
                 "pulse_activation": pulse_a, "slide_tau_s": self.slide_tau}
 
-        def make(pulse_s):
+        def make(pulse_s, burst=1.0):
+            """The pulse-step with a pulse of pulse_s, its burst `burst` x the law's above the step."""
             t1 = t0 + pulse_s
+            a = step[ag] + burst * (pulse_a - step[ag])
             segs = {m: PulseStep(start[m], t0, start[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
-            segs[ag] = PulseStep(start[ag], t0, pulse_a, t1, step[ag], self.slide_tau)
+            segs[ag] = PulseStep(start[ag], t0, a, t1, step[ag], self.slide_tau)
             segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
-            return ActivationProfile(segs, dict(info, pulse_s=pulse_s))
+            return ActivationProfile(segs, dict(info, pulse_s=pulse_s, pulse_activation=a, burst_fraction=burst))
 
         if not self.search:
             return make(guess)
         held = self._held[(direction in ("left", "right"), round(float(start_deg), 4))]
-        pulse_s, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0, held)
-        prof = make(pulse_s)
+        pulse_s, burst, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0, held)
+        prof = make(pulse_s, burst)
         prof.info["search"] = report
         return prof
 
@@ -426,12 +434,14 @@ class SaccadePlanner:
         sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))))
 
     def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0, held=None):
-        """Pulse duration that lands the eye on the target, from the held equilibrium `held`
-        (None: rest): one probe run holds the pulse and
-        keeps the state at every step; each candidate duration restarts from its snapshot and
-        runs the slide-step until the eye stops (at most `settle` s); the landing error (gaze
-        there minus target) is zeroed by a safeguarded secant on the step grid
-        (_secant_in_bracket). The pulse is simulated once, not per trial (_pulse_runs)."""
+        """Pulse duration (and burst height) that land the eye on the target, from the held
+        equilibrium `held` (None: rest): one probe run holds the pulse and keeps the state at
+        every step; each candidate duration restarts from its snapshot and runs the slide-step
+        until the eye stops (at most `settle` s); the landing error (gaze there minus target) is
+        zeroed by a safeguarded secant on the step grid (_secant_in_bracket). The pulse is
+        simulated once, not per trial (_pulse_runs). Where even the shortest pulse lands past
+        the target, the burst is too strong for the saccade: its height is searched at that
+        pulse length (_search_burst). Returns (pulse_s, burst fraction, report)."""
         sim = self.sim
         axis = 0 if direction in ("left", "right") else 1
         sign = 1.0 if direction in ("left", "down") else -1.0
@@ -440,7 +450,7 @@ class SaccadePlanner:
         self._start_held(held)
         try:
             n_max, land, runs = self._pulse_runs(
-                make, t0, 2.5 * guess, gaze=lambda: sim.model.gaze(sim.state)["fick_rad"][axis],
+                make, t0, PROBE_SPAN * guess, gaze=lambda: sim.model.gaze(sim.state)["fick_rad"][axis],
                 speed=lambda g, g_prev: sign * (g - g_prev) / dt, passed=lambda g: sign * (g - target) > 0)
 
             def landing(n):
@@ -480,9 +490,58 @@ class SaccadePlanner:
                         if n in trials:
                             break
                 best = min(trials, key=lambda k: abs(trials[k]))
+            burst, error, bursts = 1.0, trials[best], {}
+            if error > tol and best == n0 + 1 and len(trials) < self.max_trials:
+                bursts = self._search_burst(
+                    make, best, t0, held, lambda: sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target),
+                    error, np.radians(amplitude_deg), tol, self.max_trials - len(trials), runs)
+                burst = min(bursts, key=lambda b: abs(bursts[b]))
+                error = bursts[burst]
         finally:  # also when a trial fails: the simulation is back at rest, holding its activations
             sim.reset()
-        return best * dt - t0, {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
-                                "converged": bool(abs(trials[best]) <= tol),
-                                "landing_error_deg": float(np.degrees(trials[best])),
-                                "steps": runs["steps"]}
+        report = {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
+                  "converged": bool(abs(error) <= tol), "landing_error_deg": float(np.degrees(error)),
+                  "steps": runs["steps"]}
+        if bursts:
+            report["burst_trials"] = [(b, float(np.degrees(e))) for b, e in bursts.items()]
+        return best * dt - t0, burst, report
+
+    def _search_burst(self, make, n, t0, held, error, e_full, amplitude, tol, budget, runs):
+        """Burst heights (fractions of the law's burst above the step) tried at the pulse ending
+        at step n, {fraction: landing error}, the full burst's `e_full` included: a secant on
+        the fraction (_secant_root), the first by the landed amplitude taken proportional to
+        it, at most `budget` runs. Each run starts at the held start and stops where the eye
+        stops, below STOP_FRACTION of its own peak speed after the pulse (at most `settle` s
+        after it). Small saccades need this: a burst that saturates with the amplitude is
+        too strong for them, and after even the shortest pulse the slide back to the step
+        (slide_tau) carries the eye past a near target."""
+        sim, dt = self.sim, self.sim.dt
+        bursts = {1.0: e_full}
+
+        def run(b):
+            prof = make(n * dt - t0, b)
+            self._start_held(held)
+            peak, e_prev = 0.0, error()
+            for _ in range(n + int(round(self.settle / dt))):
+                sim.set_activations(prof(sim.t))
+                sim.step()
+                self._solved()
+                runs["steps"] += 1
+                e = error()
+                v, e_prev = (e - e_prev) / dt, e
+                peak = max(peak, v)
+                if sim.t > n * dt and v < STOP_FRACTION * peak:
+                    return e
+            return e
+
+        b = amplitude / (amplitude + e_full)
+        for _ in range(budget):
+            bursts[b] = run(b)
+            if abs(bursts[b]) <= tol:
+                break
+            b_next = _secant_root(bursts)
+            b_next = 0.5 * b if b_next is None else min(max(b_next, 0.05 * b), 1.0)
+            if b_next in bursts:
+                break
+            b = b_next
+        return bursts

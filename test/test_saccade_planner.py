@@ -138,3 +138,25 @@ def test_reduced_static_solves_with_the_cheap_tangent_reach_the_exact_ones_equil
     failing._solve_with = cheap_fails
     assert np.allclose(solve(failing), exact, atol=1e-4)
     assert failing._factored_with is True
+
+
+def test_a_small_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst(rom_sim):
+    """5 deg to the left from rest: even the shortest pulse with the law's burst lands about
+    1.4 deg past the target (the slide back to the step carries the eye on), so the search
+    lowers the burst at that pulse length; the plan lands within the search's tolerance, and
+    replayed from rest it stops there."""
+    sim = rom_sim
+    planner = SaccadePlanner(sim)
+    prof = planner.plan(5.0, "left", t0=0.005)
+    search = prof.info["search"]
+    full = dict(search["burst_trials"])[1.0]
+    assert full > 0.5, search  # the full burst overshoots
+    assert search["converged"] and abs(search["landing_error_deg"]) <= planner.landing_tolerance_deg, search
+    burst = prof.info["burst_fraction"]
+    assert 0.0 < burst < 1.0
+    step = planner.step_activations(5.0, "left")
+    law = planner.burst_activation(5.0, step["LR"])
+    assert prof.info["pulse_activation"] == pytest.approx(step["LR"] + burst * (law - step["LR"]))
+    sim.reset()
+    stop, _ = _stop(sim, prof, 0)
+    assert stop - 5.0 == pytest.approx(search["landing_error_deg"], abs=0.05)
