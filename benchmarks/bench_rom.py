@@ -1,7 +1,8 @@
 """Real time on the reduced model, measured side by side with the FE model in one run.
 
 1. Planning: one saccade (10 deg to the right from primary, the planner's pulse search on) on the
-   reduced model and on the FE model: wall time per saccade, and where each lands.
+   reduced model and on the FE model: wall time per saccade, and where each lands (on the reduced
+   model also a second time in the same process, as a live generator plans).
 2. Live, one eye: eye_dynamics (real_time_factor 1, outputs every step = 1 kHz, recording) and
    saccade_generator (mode live, planning on the reduced model) run as processes, as `ros2 run`
    starts them; this script publishes a sequence of gaze targets (4 directions, returns to primary,
@@ -56,14 +57,17 @@ def planning(model, rom, with_fe):
         t0 = time.perf_counter()
         sim = Simulation(model, **kw)
         build = time.perf_counter() - t0
-        planner = SaccadePlanner(sim)
-        t0 = time.perf_counter()
-        prof = planner.plan(10.0, "right")
-        wall = time.perf_counter() - t0
-        s = prof.info["search"]
-        print(f"  {label}: {wall:.2f} s for the plan ({planner.static_solves} static solves, {s['steps']} time steps; "
-              f"model set-up {build:.1f} s); pulse {prof.info['pulse_s'] * 1e3:.0f} ms, lands "
-              f"{s['landing_error_deg']:+.2f} deg from the target")
+        # the first plan in a process also loads the compiled kernels; a live generator has
+        # planned before, so the same plan by a fresh planner is timed again (ROM only)
+        for run in ("first", "again") if label == "rom" else ("first",):
+            planner = SaccadePlanner(sim)
+            t0 = time.perf_counter()
+            prof = planner.plan(10.0, "right")
+            wall = time.perf_counter() - t0
+            s = prof.info["search"]
+            print(f"  {label} ({run} plan in the process): {wall:.2f} s for the plan ({planner.static_solves} static "
+                  f"solves, {s['steps']} time steps; model set-up {build:.1f} s); pulse {prof.info['pulse_s'] * 1e3:.0f} "
+                  f"ms, lands {s['landing_error_deg']:+.2f} deg from the target")
 
 
 class Watch:

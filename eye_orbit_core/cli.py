@@ -112,9 +112,11 @@ def _experiment(args):
     from .experiments import run_all, run_one
     opts = run_one.Options(name=args.name, out=args.out, model=args.model, parameter_set=args.parameter_set,
                            amplitude=args.amplitude, direction=args.direction, amplitudes=args.amplitudes,
-                           dt=args.dt, profile=args.profile)
+                           dt=args.dt, profile=args.profile, backend=args.backend, rom=args.rom)
     run = {"all": run_all.run_all, "report": run_all.rebuild_report}.get(args.name, run_one.run)
     try:
+        if args.name == "all":
+            run_one.check_backend(opts)  # before any experiment runs (run checks each one itself)
         return run(opts)
     except run_one.ExperimentError as e:
         raise SystemExit(str(e))
@@ -292,6 +294,10 @@ def build_parser():
     ex.add_argument("--profile", default=None,
                     help="saccade, fat-modulus-sweep, pretension-sweep: run this activation profile (a saccade.json "
                          "that `experiment saccade` wrote, or a profile's JSON) instead of planning one")
+    ex.add_argument("--backend", choices=["fe", "rom"], default="fe",
+                    help="fe: the FE model (the reference); rom: its reduced model (saccade and main-sequence)")
+    ex.add_argument("--rom", default=None, help="with --backend rom: the reduced model's file (default: the "
+                                                  "shipped one for --model)")
     ex.set_defaults(func=_experiment)
     fp = sub.add_parser("fit-passive", help="fit the passive muscle law to length-tension data")
     fp.add_argument("data", help="CSV with columns stretch, force_N")

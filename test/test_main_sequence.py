@@ -1,6 +1,7 @@
 """The main-sequence experiment's judging and bookkeeping, with the FE saccade replaced by a stub
 (the planned saccades themselves are minutes each: test_experiments.py runs one, and
-docs/validation.md records the full run)."""
+docs/validation.md records the full run); one saccade on the reduced model from the command line,
+and the backend options' errors."""
 from types import SimpleNamespace
 
 import pytest
@@ -55,3 +56,35 @@ def test_run_reports_every_case_as_it_goes_and_keeps_out_of_range_ones(monkeypat
     assert summary["all_met"] == {c: False for c in main_sequence.CHECKS}
     ok, _ = main_sequence.run(SimpleNamespace(), amplitudes=(10.0,), directions=("right",))
     assert ok["all_met"]["lands_within_1deg"] and ok["all_met"]["no_ringing"]
+
+
+def test_main_sequence_runs_on_the_reduced_model_from_the_command_line(tmp_path):
+    """`experiment main-sequence --backend rom`: the planned saccades on the shipped reduced model
+    (seconds, not the FE's minutes), the JSON saying which backend and file ran them."""
+    import json
+
+    from eye_orbit_core import cli
+    out = tmp_path / "ms"
+    assert cli.main(["experiment", "main-sequence", "--backend", "rom", "--direction", "right",
+                     "--amplitudes", "5", "--out", str(out)]) == 0
+    result = json.loads((out / "main-sequence.json").read_text())
+    assert result["simulation"]["backend"] == "rom" and result["simulation"]["rom_file"].endswith("coarse.npz")
+    (case,) = result["cases"]
+    assert case["search_converged"] and case["lands_within_1deg"], case
+    assert abs(case["amplitude_deg"] - 5.0) < 0.5, case
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["forced-duction", "--backend", "rom"], "runs on the FE model only; --backend rom is for saccade and main-sequence"),
+    (["all", "--backend", "rom"], "runs on the FE model only"),
+    (["saccade", "--rom", "some.npz"], "--rom some.npz needs --backend rom"),
+])
+def test_backend_options_that_do_not_fit_are_clear_errors_before_anything_is_written(tmp_path, argv, message):
+    from eye_orbit_core import cli
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "forced-duction.json").write_text("{}")  # an earlier result: kept
+    with pytest.raises(SystemExit, match=message):
+        cli.main(["experiment", *argv, "--out", str(out)])
+    assert sorted(p.name for p in out.iterdir()) == ["forced-duction.json"]
+    assert (out / "forced-duction.json").read_text() == "{}"

@@ -35,6 +35,25 @@ class Options:
     dt: float = None                 # ms; default: the parameter set's
     profile: str = None              # path of a saccade.json or a profile's JSON
     git_commit: str = None           # default: the tree's commit when the run starts
+    backend: str = "fe"              # fe, or rom: the reduced model (ROM_EXPERIMENTS only)
+    rom: str = None                  # the reduced model's file (default: the shipped one)
+
+
+# what runs on the reduced model: the dynamic experiments that need no prescribed displacements
+# (forced duction pulls the globe by a prescribed rotation, which the reduced basis is not
+# trained for) and no FE field (the fat-deformation bands, the sweeps' rebuilt models)
+ROM_EXPERIMENTS = ("saccade", "main-sequence")
+
+
+def check_backend(opts):
+    """ExperimentError naming the problem when the backend options do not fit the experiment."""
+    if opts.backend not in ("fe", "rom"):
+        raise ExperimentError(f"eye-orbit experiment {opts.name}: --backend must be fe or rom, got {opts.backend!r}")
+    if opts.backend == "rom" and opts.name not in ROM_EXPERIMENTS:
+        raise ExperimentError(f"eye-orbit experiment {opts.name}: runs on the FE model only; --backend rom is for "
+                              f"{' and '.join(ROM_EXPERIMENTS)}")
+    if opts.rom and opts.backend != "rom":
+        raise ExperimentError(f"eye-orbit experiment {opts.name}: --rom {opts.rom} needs --backend rom")
 
 
 @contextlib.contextmanager
@@ -59,6 +78,7 @@ def progress_bar(what, total=None, lazy=False):
 
 def run(opts):
     """Run experiment opts.name; returns the exit status (0, or STOPPED_EARLY)."""
+    check_backend(opts)
     commit = opts.git_commit or report.git_commit()
     runner = {"main-sequence": run_main_sequence, "saccade": run_saccade, "fat-deformation": run_sweep,
               "fat-modulus-sweep": run_sweep, "pretension-sweep": run_sweep}.get(opts.name, run_static)
@@ -110,9 +130,15 @@ def _simulation(opts, **kw):
     from ..simulation import Simulation
     try:
         with progress_bar("resting equilibrium: static solves", lazy=True) as p:
-            return Simulation(opts.model, opts.parameter_set, progress=p, **kw)
+            return Simulation(opts.model, opts.parameter_set, progress=p, backend=opts.backend, rom=opts.rom, **kw)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise ExperimentError(f"eye-orbit experiment {opts.name}: {e}")
+
+
+def backend_of(sim):
+    """What a result records of the backend it ran on (and of the reduced model's file)."""
+    d = sim.describe()
+    return {k: d[k] for k in ("backend", "rom_file", "rom_sha256", "rom_modes") if k in d}
 
 
 def _dt(opts):
@@ -178,7 +204,7 @@ def run_saccade(opts):
     sim = _simulation(opts, dt=_dt(opts), max_cuts=MAX_CUTS)
     os.makedirs(opts.out, exist_ok=True)
     print(f"eye-orbit experiment saccade: model {opts.model}, parameter set {opts.parameter_set}, "
-          f"dt {sim.dt * 1e3:g} ms", flush=True)
+          f"dt {sim.dt * 1e3:g} ms, backend {sim.backend}", flush=True)
     try:
         # lazy: the steps' clock starts after the planning, which a given profile skips
         with progress_bar("planning: FE solves", lazy=True) as plan, \
@@ -187,6 +213,7 @@ def run_saccade(opts):
                                          plan_progress=plan)
     except (OutOfRange, ConvergenceError) as e:
         raise ExperimentError(f"eye-orbit experiment saccade: {e}")
+    result["simulation"] = backend_of(sim)
     base = os.path.join(opts.out, "saccade")
     with open(base + ".json", "w") as f:
         json.dump(result, f, indent=1)
@@ -266,12 +293,13 @@ def run_main_sequence(opts):
     dirs = [opts.direction] if opts.direction else ["right", "left", "up", "down"]
     amplitudes = opts.amplitudes or main_sequence.AMPLITUDES_DEG
     print(f"eye-orbit experiment main-sequence: model {opts.model}, parameter set {opts.parameter_set}, "
-          f"directions {', '.join(dirs)}", flush=True)
+          f"directions {', '.join(dirs)}, backend {sim.backend}", flush=True)
     cols = ["direction", "requested_amplitude_deg", "amplitude_deg", "duration_ms", "duration_reference_ms",
             "peak_velocity_deg_s", "peak_agonist_force_N", "overshoot_deg", "pulse_activation", "pulse_s",
             "lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "error"]
 
     def write(result):  # after every case: a stopped run keeps what it finished ("complete": false)
+        result["simulation"] = backend_of(sim)
         with open(base + ".json", "w") as f:
             json.dump(result, f, indent=1)
         with open(base + ".csv", "w", newline="") as f:
