@@ -112,7 +112,10 @@ def _experiment(args):
     from .experiments import run_all, run_one
     opts = run_one.Options(name=args.name, out=args.out, model=args.model, parameter_set=args.parameter_set,
                            amplitude=args.amplitude, direction=args.direction, amplitudes=args.amplitudes,
-                           dt=args.dt, profile=args.profile, backend=args.backend, rom=args.rom)
+                           dt=args.dt, profile=args.profile, backend=args.backend, rom=args.rom,
+                           scheduler=args.scheduler, workers=args.workers)
+    if args.workers is not None and args.workers < 1:
+        raise SystemExit(f"eye-orbit experiment {args.name}: --workers must be at least 1, got {args.workers}")
     run = {"all": run_all.run_all, "report": run_all.rebuild_report}.get(args.name, run_one.run)
     try:
         if args.name == "all":
@@ -298,6 +301,10 @@ def build_parser():
                     help="fe: the FE model (the reference); rom: its reduced model (saccade and main-sequence)")
     ex.add_argument("--rom", default=None, help="with --backend rom: the reduced model's file (default: the "
                                                   "shipped one for --model)")
+    ex.add_argument("--scheduler", default=None, help="main-sequence: address of a Dask scheduler (default: "
+                                                     "$DASK_SCHEDULER_ADDRESS, else a local cluster)")
+    ex.add_argument("--workers", type=int, default=None,
+                    help="main-sequence: local cluster worker processes (default: cores)")
     ex.set_defaults(func=_experiment)
     fp = sub.add_parser("fit-passive", help="fit the passive muscle law to length-tension data")
     fp.add_argument("data", help="CSV with columns stretch, force_N")

@@ -12,9 +12,10 @@ import os
 import pickle
 from pathlib import Path
 
-__all__ = ["connect", "run_cases", "SCHEDULER_ENV"]
+__all__ = ["Cluster", "connect", "run_cases", "SCHEDULER_ENV"]
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+HEARTBEAT_S = 2.0  # s: progress is called at least this often while cases run
 # what each worker process inherits: one thread for BLAS, OpenMP and numba's parallel kernels
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "NUMBA_NUM_THREADS": "1"}
@@ -36,6 +37,27 @@ def connect(scheduler=None, workers=None):
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                            env=WORKER_ENV, silence_logs=logging.ERROR)
     return Client(cluster)
+
+
+class Cluster:
+    """The Dask client of a command, connected on first need: a re-run whose cases are all in
+    its store runs no FE and starts no cluster."""
+
+    def __init__(self, scheduler=None, workers=None, client=None):
+        self.scheduler, self.workers, self._client, self._own = scheduler, workers, client, False
+
+    def client(self):
+        if self._client is None:
+            self._client, self._own = connect(self.scheduler, self.workers), True
+        return self._client
+
+    def close(self):
+        if self._own:
+            cluster = getattr(self._client, "cluster", None)
+            self._client.close()
+            if cluster is not None:
+                cluster.close()
+            self._client, self._own = None, False
 
 
 def _path(store, key):
@@ -71,7 +93,7 @@ def run_cases(fn, cases, store, scheduler=None, workers=None, progress=None, cli
     Cases already in `store` are loaded, not run again. Results are written one file each as they
     finish (any order); the returned dict is in the order of `cases`. progress(done, total) is
     called as cases finish. A failing case raises after the cases finished so far are stored."""
-    from distributed import as_completed
+    from distributed import wait
     store = Path(store)
     store.mkdir(parents=True, exist_ok=True)
     results = {k: load_case(store, k) for k in cases}
@@ -85,14 +107,19 @@ def run_cases(fn, cases, store, scheduler=None, workers=None, progress=None, cli
         try:
             futures = {client.submit(_call, fn, cases[k], key=f"{getattr(fn, '__name__', 'case')}-{k}",
                                      pure=False): k for k in todo}
-            done = total - len(todo)
-            for fut in as_completed(futures):
-                k = futures[fut]
-                result = fut.result()  # re-raises a case's exception here
-                _save(_path(store, k), result)
-                results[k] = result
-                done += 1
-                if progress:
+            done, pending = total - len(todo), set(futures)
+            while pending:
+                try:
+                    finished, pending = wait(pending, timeout=HEARTBEAT_S, return_when="FIRST_COMPLETED")
+                except TimeoutError:  # nothing finished within HEARTBEAT_S
+                    finished = ()
+                for fut in finished:
+                    k = futures[fut]
+                    result = fut.result()  # re-raises a case's exception here
+                    _save(_path(store, k), result)
+                    results[k] = result
+                    done += 1
+                if progress:  # also when nothing finished: a case can take minutes, the bar's clock goes on
                     progress(done, total)
         finally:
             if own:

@@ -1,7 +1,7 @@
 """The main-sequence experiment's judging and bookkeeping, with the FE saccade replaced by a stub
 (the planned saccades themselves are minutes each: test_experiments.py runs one, and
-docs/validation.md records the full run); one saccade on the reduced model from the command line,
-and the backend options' errors."""
+docs/validation.md records the full run); saccades on the reduced model from the command line,
+as Dask tasks, and the backend options' errors."""
 from types import SimpleNamespace
 
 import pytest
@@ -58,20 +58,33 @@ def test_run_reports_every_case_as_it_goes_and_keeps_out_of_range_ones(monkeypat
     assert ok["all_met"]["lands_within_1deg"] and ok["all_met"]["no_ringing"]
 
 
-def test_main_sequence_runs_on_the_reduced_model_from_the_command_line(tmp_path):
+def test_main_sequence_runs_as_dask_tasks_on_the_reduced_model(tmp_path, monkeypatch):
     """`experiment main-sequence --backend rom`: the planned saccades on the shipped reduced model
-    (seconds, not the FE's minutes), the JSON saying which backend and file ran them."""
+    (seconds, not the FE's minutes) as Dask tasks: two workers give the cases one worker gives,
+    the JSON says which backend and file ran them, and a re-run reads the stored cases without
+    starting a cluster."""
     import json
 
-    from eye_orbit_core import cli
-    out = tmp_path / "ms"
-    assert cli.main(["experiment", "main-sequence", "--backend", "rom", "--direction", "right",
-                     "--amplitudes", "5", "--out", str(out)]) == 0
-    result = json.loads((out / "main-sequence.json").read_text())
-    assert result["simulation"]["backend"] == "rom" and result["simulation"]["rom_file"].endswith("coarse.npz")
-    (case,) = result["cases"]
-    assert case["search_converged"] and case["lands_within_1deg"], case
-    assert abs(case["amplitude_deg"] - 5.0) < 0.5, case
+    from eye_orbit_core import cli, tasks
+
+    def run(out, workers):
+        assert cli.main(["experiment", "main-sequence", "--backend", "rom", "--direction", "right",
+                         "--amplitudes", "5,10", "--workers", str(workers), "--out", str(out)]) == 0
+        return json.loads((out / "main-sequence.json").read_text())
+
+    two, one = run(tmp_path / "two", 2), run(tmp_path / "one", 1)
+    assert two["cases"] == one["cases"] and two["complete"]
+    assert two["simulation"]["backend"] == "rom" and two["simulation"]["rom_file"].endswith("coarse.npz")
+    assert [c["requested_amplitude_deg"] for c in two["cases"]] == [5.0, 10.0]
+    for c in two["cases"]:
+        assert c["search_converged"] and c["lands_within_1deg"], c
+        assert abs(c["amplitude_deg"] - c["requested_amplitude_deg"]) < 0.5, c
+    assert len(list((tmp_path / "two" / "main-sequence-cases").glob("*.pkl"))) == 2
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a re-run with every case stored started a cluster")
+    monkeypatch.setattr(tasks, "connect", no_cluster)
+    assert run(tmp_path / "two", 2)["cases"] == two["cases"]
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -184,27 +184,6 @@ def run_case(model, parameter_set, case, backend="fe", rom=None, keep_states=Tru
 
 
 # ---------------------------------------------------------------------- running cases
-class Cluster:
-    """The Dask client of a command, connected on first need: a re-run whose cases are all in
-    its store runs no FE and starts no cluster."""
-
-    def __init__(self, scheduler=None, workers=None, client=None):
-        self.scheduler, self.workers, self._client, self._own = scheduler, workers, client, False
-
-    def client(self):
-        if self._client is None:
-            self._client, self._own = tasks.connect(self.scheduler, self.workers), True
-        return self._client
-
-    def close(self):
-        if self._own:
-            cluster = getattr(self._client, "cluster", None)
-            self._client.close()
-            if cluster is not None:
-                cluster.close()
-            self._client, self._own = None, False
-
-
 def _run(cluster, cases, store, what, model, parameter_set, backend="fe", rom=None, keep_states=True, hashes=""):
     """run_cases over a list of case dicts (those in `store` are read, not run); returns
     [(case, result)] in order."""
@@ -273,7 +252,7 @@ def train(model, parameter_set, out, store=None, design=None, scheduler=None, wo
     sim = Simulation(model, parameter_set, eye="left")
     design = design or (ts.six_muscle_design() if sim.model.cables else ts.training_design())
     hashes = model_hashes(sim)
-    cluster = Cluster(scheduler, workers, client)
+    cluster = tasks.Cluster(scheduler, workers, client)
     try:
         ladder_cases = ts.ladder_cases(design)
         if stored_only:
@@ -436,7 +415,7 @@ def check(rom_file, out_dir, store=None, design=None, scheduler=None, workers=No
     statics = static_cases(ladder, statics)
     log(f"eye-orbit rom check: {rom_file} (sha256 {sha[:12]}), model {model}, parameter set {pset}; "
         f"{len(cases)} held-out trajectories, {len(statics)} static holds; store {store}")
-    cluster = Cluster(scheduler, workers, client)
+    cluster = tasks.Cluster(scheduler, workers, client)
     t0 = time.perf_counter()
     try:
         h = meta["model_hash"]["left"]

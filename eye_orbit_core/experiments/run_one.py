@@ -13,6 +13,7 @@ import os
 from dataclasses import dataclass
 
 from .. import progress as progress_mod
+from .. import tasks
 from . import plots, report
 
 STOPPED_EARLY = 3  # exit status: the results were written, but a dynamic run stopped early
@@ -37,6 +38,8 @@ class Options:
     git_commit: str = None           # default: the tree's commit when the run starts
     backend: str = "fe"              # fe, or rom: the reduced model (ROM_EXPERIMENTS only)
     rom: str = None                  # the reduced model's file (default: the shipped one)
+    scheduler: str = None            # main-sequence: a Dask scheduler's address (default: local cluster)
+    workers: int = None              # main-sequence: local cluster worker processes (default: cores)
 
 
 # what runs on the reduced model: the dynamic experiments that need no prescribed displacements
@@ -307,8 +310,21 @@ def run_main_sequence(opts):
             w.writeheader()
             w.writerows(result["cases"])
 
-    with progress_bar("main sequence: saccades") as p:
-        result, _ = main_sequence.run(sim, amplitudes=amplitudes, directions=dirs, progress=p, on_case=write)
+    # the saccades are independent: Dask tasks, one stored file each (a killed run resumes), each
+    # worker with the simulation of the same spec (its rest from the cache this one warmed)
+    spec = {"model": opts.model, "parameter_set": opts.parameter_set, "dt": _dt(opts), "max_cuts": MAX_CUTS,
+            "backend": opts.backend, "rom": opts.rom}
+    described = sim.describe()
+    version = [described["model_hash"], described.get("rom_sha256"), report.git_commit()]
+    cluster = tasks.Cluster(opts.scheduler, opts.workers)
+    try:
+        with progress_bar("main sequence: saccades (Dask tasks done)") as p:
+            result = main_sequence.run_tasks(spec, version, amplitudes, dirs, os.path.join(opts.out, "main-sequence-cases"),
+                                             cluster, progress=p, on_case=write)
+    except (ConnectionError, ValueError) as e:
+        raise ExperimentError(f"eye-orbit experiment main-sequence: {e}")
+    finally:
+        cluster.close()
     write(result)
     for c in result["cases"]:
         if "error" in c:
