@@ -216,7 +216,9 @@ def _run(args, targets, hb):
             "-p", f"backend:={args.backend}"] + (["-p", f"rom:={args.rom}"] if args.rom else [])
     gen_cmd = [_exe(args.install, "saccade_generator"), "--ros-args", *same]
     # live targets: the planner's rule for the pulse (no dynamic search), so that a plan takes
-    # a few static solves and the next target is not waiting for it
+    # a few static solves and the next target is not waiting for it (with the search, 2026-12-22:
+    # the ten targets held 0.25-1.0 deg off instead of 0.09-2.1, but plans took 2.9-9.3 s beside
+    # the stepping node and the demo 124 s instead of 84; docs/benchmarks.md)
     gen_cmd += ["-p", "mode:=live", "-p", "search:=false"] if live else ["-p", f"mode:={args.mode}",
                                                    "-p", f"targets_deg:=[{','.join(repr(t) for t in targets)}]"]
     node_cmd = [_exe(args.install, "eye_dynamics"), "--ros-args", *same,

@@ -240,8 +240,8 @@ class SaccadeGenerator(Node):
         d("burst_scale_deg", BURST_SCALE_DEG, _range(0.5, 90.0, "deg, amplitude scale of the burst's saturation"))
         d("pulse_fraction", 0.6, _range(0.1, 1.5, "pulse duration / main-sequence duration"))
         d("slide_tau", SLIDE_TAU, _range(0.0, 0.2, "s, pulse-to-step slide time constant"))
-        d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from rest); "
-                                                           "false: pulse_fraction x main-sequence duration",
+        d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from the held "
+                                                           "start); false: pulse_fraction x main-sequence duration",
                                               read_only=True))
         p = {n: self.get_parameter(n).value for n in
              ("model", "parameter_set", "backend", "rom", "eye", "eyes", "mode", "axis", "targets_deg",

@@ -66,8 +66,8 @@ def generate_launch_description():
                               description="simulated s per wall s of both nodes (0 = as fast as possible)"),
         DeclareLaunchArgument("log_enabled", default_value="false", description=BY_NAME["log.enabled"].description),
         DeclareLaunchArgument("search", default_value="true",
-                              description="the generator searches each pulse on the model from primary gaze (with "
-                                          "the FE backend minutes per target); false: the main-sequence rule"),
+                              description="the generator searches each pulse on the model from where the eye is held "
+                                          "(with the FE backend minutes per target); false: the main-sequence rule"),
         DeclareLaunchArgument("log_dir", default_value="bags",
                               description="each node records into <log_dir>/<eye>_eye/ (timestamped files)"),
     ]
