@@ -252,23 +252,25 @@ class ListingPlanner(SaccadePlanner):
                 "amplitude_deg": amplitude, "k_start": k0.tolist(), "k_step": k1.tolist(),
                 "burst_gain": self.burst_gain, "burst_scale_deg": self.burst_scale_deg, "slide_tau_s": self.slide_tau}
 
-        def make(pulse_s, aim_deg=0.0):
+        def make(pulse_s, aim_deg=0.0, burst=1.0):
             """The profile with a pulse of pulse_s whose direction is turned `aim_deg` across the
-            movement (at the target's distance; > 0 toward `across`)."""
+            movement (at the target's distance; > 0 toward `across`), its burst `burst` x the
+            law's above the step."""
             d = dk if aim_deg == 0.0 else dk + self._increments_across(across, aim_deg)
             share = d / np.abs(d).max()
-            pulses = {m: min(1.0, a) for m, a in self.increments_to_activations(k1 + extra * share).items()}
+            pulses = {m: min(1.0, a) for m, a in self.increments_to_activations(k1 + burst * extra * share).items()}
             bursts = {f"{p}/{n}": {"agonist": p if sh > 0 else n, "share": float(abs(sh)),
                                    "pulse_activation": pulses[p if sh > 0 else n]}
                       for (p, n), sh in zip(PAIRS, share) if sh != 0.0}
             t1 = t0 + pulse_s
             segs = {m: PulseStep(start[m], t0, pulses[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
-            return ActivationProfile(segs, dict(info, pulse_s=pulse_s, aim_deg=float(aim_deg), bursts=bursts))
+            return ActivationProfile(segs, dict(info, pulse_s=pulse_s, aim_deg=float(aim_deg), bursts=bursts,
+                                                burst_fraction=float(burst)))
 
         if not self.search:
             return make(guess)
-        pulse_s, aim_deg, report = self._search_pulse_2d(make, guess, start_deg, target_deg, t0)
-        prof = make(pulse_s, aim_deg)
+        pulse_s, aim_deg, burst, report = self._search_pulse_2d(make, guess, start_deg, target_deg, t0)
+        prof = make(pulse_s, aim_deg, burst)
         prof.info["search"] = report
         return prof
 
@@ -361,14 +363,31 @@ class ListingPlanner(SaccadePlanner):
                             break
                     n = min(n, n_max)
             best = min(trials, key=lambda tr: np.linalg.norm(tr[2]))
+            n, aim, err, tors = best
+            burst, bursts = 1.0, {}
+            if float(err @ u) > tol and n == n0 + 1 and len(trials) < self.max_trials:
+                # even the shortest pulse lands past the target: its burst is searched, as in 1-D
+                bursts, landed = self._search_burst(
+                    lambda pulse_s, b: make(pulse_s, aim, b), n, t0,
+                    None if self._key(start_deg) == (0.0, 0.0) else self.static_of(start_deg),
+                    lambda: float((yaw_pitch() - target) @ u), float(err @ u), amplitude, tol,
+                    self.max_trials - len(trials), probes[-1],
+                    measure=lambda: (yaw_pitch() - target, float(torsion(sim.state.bodies[0].R))))
+                burst = min(landed, key=lambda b: np.linalg.norm(landed[b][0]), default=1.0)
+                if burst != 1.0 and np.linalg.norm(landed[burst][0]) < np.linalg.norm(err):
+                    err, tors = landed[burst]
+                else:
+                    burst = 1.0
         finally:
             sim.reset()
-        n, aim, err, tors = best
-        return n * dt - t0, aim, {
+        report = {
             "trials": [(k * dt - t0, *np.degrees(e).tolist(), a) for k, a, e, _ in trials],
             "converged": bool(np.linalg.norm(err) <= tol), "landing_error_deg": np.degrees(err).tolist(),
             "landing_torsion_deg": float(np.degrees(tors)), "aim_deg": aim, "probes": len(probes),
             "steps": sum(r["steps"] for r in probes)}
+        if bursts:
+            report["burst_trials"] = [(b, float(np.degrees(e))) for b, e in bursts.items()]
+        return n * dt - t0, aim, burst, report
 
 
 def _secant_zero(errors):

@@ -492,7 +492,7 @@ class SaccadePlanner:
                 best = min(trials, key=lambda k: abs(trials[k]))
             burst, error, bursts = 1.0, trials[best], {}
             if error > tol and best == n0 + 1 and len(trials) < self.max_trials:
-                bursts = self._search_burst(
+                bursts, _ = self._search_burst(
                     make, best, t0, held, lambda: sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target),
                     error, np.radians(amplitude_deg), tol, self.max_trials - len(trials), runs)
                 burst = min(bursts, key=lambda b: abs(bursts[b]))
@@ -506,9 +506,10 @@ class SaccadePlanner:
             report["burst_trials"] = [(b, float(np.degrees(e))) for b, e in bursts.items()]
         return best * dt - t0, burst, report
 
-    def _search_burst(self, make, n, t0, held, error, e_full, amplitude, tol, budget, runs):
+    def _search_burst(self, make, n, t0, held, error, e_full, amplitude, tol, budget, runs, measure=None):
         """Burst heights (fractions of the law's burst above the step) tried at the pulse ending
-        at step n, {fraction: landing error}, the full burst's `e_full` included: a secant on
+        at step n: ({fraction: landing error}, the full burst's `e_full` included, {fraction:
+        measure()} where the eye stopped, for what else a caller reads there): a secant on
         the fraction (_secant_root), the first by the landed amplitude taken proportional to
         it, at most `budget` runs. Each run starts at the held start and stops where the eye
         stops, below STOP_FRACTION of its own peak speed after the pulse (at most `settle` s
@@ -516,7 +517,7 @@ class SaccadePlanner:
         too strong for them, and after even the shortest pulse the slide back to the step
         (slide_tau) carries the eye past a near target."""
         sim, dt = self.sim, self.sim.dt
-        bursts = {1.0: e_full}
+        bursts, measured = {1.0: e_full}, {}
 
         def run(b):
             prof = make(n * dt - t0, b)
@@ -531,7 +532,9 @@ class SaccadePlanner:
                 v, e_prev = (e - e_prev) / dt, e
                 peak = max(peak, v)
                 if sim.t > n * dt and v < STOP_FRACTION * peak:
-                    return e
+                    break
+            if measure is not None:
+                measured[b] = measure()
             return e
 
         b = amplitude / (amplitude + e_full)
@@ -544,4 +547,4 @@ class SaccadePlanner:
             if b_next in bursts:
                 break
             b = b_next
-        return bursts
+        return bursts, measured

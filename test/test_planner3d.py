@@ -286,3 +286,17 @@ def test_coarse6_static_step_is_on_listings_plane():
     for m, n in PAIRS:
         assert min(acts[m] - rest[m], acts[n] - rest[n]) <= 1e-12  # no co-contraction beyond rest
     assert p.static_solves <= 3 + 6
+
+
+@pytest.mark.slow
+def test_a_small_3d_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst():
+    """5 deg up on the shipped six-muscle reduced model: the shortest pulse with the law's burst
+    lands about 2.6 deg past the target, so the burst is searched (as in 1-D); the plan lands
+    within the search's tolerance on both components."""
+    from eye_orbit_core.simulation import Simulation
+    p = ListingPlanner(Simulation("coarse6", "calibrated", backend="rom"))
+    prof = p.plan_shift((0.0, 0.0), (0.0, -5.0))
+    search = prof.info["search"]
+    assert dict(search["burst_trials"])[1.0] > 1.0, search  # the full burst overshoots (up: -pitch)
+    assert 0.0 < prof.info["burst_fraction"] < 1.0
+    assert search["converged"] and np.hypot(*search["landing_error_deg"]) <= p.landing_tolerance_deg, search
