@@ -80,7 +80,10 @@ def profile_for(sim, amplitude_deg=14.0, direction=None, planner=None, literal=F
     direction = direction or default_direction(sim.eye)
     if planner is not None:
         return planner.plan(amplitude_deg, direction, t0=LEAD)
-    key = (sim.model_hash, sim.dt, sim.rho_inf, float(amplitude_deg), direction)
+    # a plan is the backend's: the reduced model (and which file) plans other pulses than the FE
+    backend = getattr(sim, "backend", "fe")
+    rom = sim.describe().get("rom_sha256") if backend == "rom" else None
+    key = (sim.model_hash, backend, rom, sim.dt, sim.rho_inf, float(amplitude_deg), direction)
     if key not in _PLANS:
         _PLANS[key] = SaccadePlanner(sim, progress=progress).plan(amplitude_deg, direction, t0=LEAD).to_dict()
     return ActivationProfile.from_dict(copy.deepcopy(_PLANS[key]))
