@@ -66,8 +66,8 @@ def planning(model, rom, with_fe):
             wall = time.perf_counter() - t0
             s = prof.info["search"]
             print(f"  {label} ({run} plan in the process): {wall:.2f} s for the plan ({planner.static_solves} static "
-                  f"solves, {s['steps']} time steps; model set-up {build:.1f} s); pulse {prof.info['pulse_s'] * 1e3:.0f} "
-                  f"ms, lands {s['landing_error_deg']:+.2f} deg from the target")
+                  f"solves, {s['steps']} time steps; model set-up {build:.1f} s); pulse "
+                  f"{prof.info['pulse_s'] * 1e3:.0f} ms, lands {s['landing_error_deg']:+.2f} deg from the target")
 
 
 class Watch:

@@ -279,9 +279,13 @@ class ListingPlanner(SaccadePlanner):
         without torsion, by the rest Jacobian (a correction of the pulse's direction, not a step)."""
         return np.linalg.solve(self.rest_jacobian(), np.radians([*(aim_deg * np.asarray(across)), 0.0]))
 
+    def _held_at(self, start_deg):
+        """The static equilibrium a saccade from `start_deg` starts at (None: rest)."""
+        return None if self._key(start_deg) == (0.0, 0.0) else self.static_of(start_deg)
+
     def _start_at(self, start_deg):
         """Put the simulation at the held start, at rest in time (t = 0, no velocities)."""
-        self._start_held(None if self._key(start_deg) == (0.0, 0.0) else self.static_of(start_deg))
+        self._start_held(self._held_at(start_deg))
 
     def _search_pulse_2d(self, make, guess, start_deg, target_deg, t0):
         """Pulse duration and aim with the smallest 2-D landing error, the landing error taken
@@ -368,8 +372,7 @@ class ListingPlanner(SaccadePlanner):
             if float(err @ u) > tol and n == n0 + 1 and len(trials) < self.max_trials:
                 # even the shortest pulse lands past the target: its burst is searched, as in 1-D
                 bursts, landed = self._search_burst(
-                    lambda pulse_s, b: make(pulse_s, aim, b), n, t0,
-                    None if self._key(start_deg) == (0.0, 0.0) else self.static_of(start_deg),
+                    lambda pulse_s, b: make(pulse_s, aim, b), n, t0, self._held_at(start_deg),
                     lambda: float((yaw_pitch() - target) @ u), float(err @ u), amplitude, tol,
                     self.max_trials - len(trials), probes[-1],
                     measure=lambda: (yaw_pitch() - target, float(torsion(sim.state.bodies[0].R))))

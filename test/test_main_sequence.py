@@ -88,7 +88,8 @@ def test_main_sequence_runs_as_dask_tasks_on_the_reduced_model(tmp_path, monkeyp
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["forced-duction", "--backend", "rom"], "runs on the FE model only; --backend rom is for saccade and main-sequence"),
+    (["forced-duction", "--backend", "rom"],
+     "runs on the FE model only; --backend rom is for saccade and main-sequence"),
     (["all", "--backend", "rom"], "runs on the FE model only"),
     (["saccade", "--rom", "some.npz"], "--rom some.npz needs --backend rom"),
 ])

@@ -319,8 +319,9 @@ def run_main_sequence(opts):
     cluster = tasks.Cluster(opts.scheduler, opts.workers)
     try:
         with progress_bar("main sequence: saccades (Dask tasks done)") as p:
-            result = main_sequence.run_tasks(spec, version, amplitudes, dirs, os.path.join(opts.out, "main-sequence-cases"),
-                                             cluster, progress=p, on_case=write)
+            result = main_sequence.run_tasks(spec, version, amplitudes, dirs,
+                                             os.path.join(opts.out, "main-sequence-cases"), cluster, progress=p,
+                                             on_case=write)
     except (ConnectionError, ValueError) as e:
         raise ExperimentError(f"eye-orbit experiment main-sequence: {e}")
     finally:
