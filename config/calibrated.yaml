@@ -59,7 +59,7 @@ dynamics:
 # neural drive -> activation, first order (eye_orbit_core/activation.py): the upat eye model's Millard
 # muscles, 5 ms / 5 ms (ms.tex Table 2; reference_values.yaml millard_muscle_params). An input filter,
 # not part of the FE model (the model hash leaves it out). Off unless asked for (Simulation
-# activation_dynamics=True, node parameter activation_dynamics): the planner does not use it yet.
+# activation_dynamics=True, node parameter activation_dynamics, experiment --activation-dynamics).
 activation_dynamics:
   tau_activation: 5 ms
   tau_deactivation: 5 ms

@@ -113,7 +113,8 @@ def _experiment(args):
     opts = run_one.Options(name=args.name, out=args.out, model=args.model, parameter_set=args.parameter_set,
                            amplitude=args.amplitude, direction=args.direction, amplitudes=args.amplitudes,
                            dt=args.dt, profile=args.profile, backend=args.backend, rom=args.rom,
-                           scheduler=args.scheduler, workers=args.workers)
+                           scheduler=args.scheduler, workers=args.workers,
+                           activation_dynamics=args.activation_dynamics)
     if args.workers is not None and args.workers < 1:
         raise SystemExit(f"eye-orbit experiment {args.name}: --workers must be at least 1, got {args.workers}")
     run = {"all": run_all.run_all, "report": run_all.rebuild_report}.get(args.name, run_one.run)
@@ -301,6 +302,9 @@ def build_parser():
                     help="fe: the FE model (the reference); rom: its reduced model (saccade and main-sequence)")
     ex.add_argument("--rom", default=None, help="with --backend rom: the reduced model's file (default: the "
                                                   "shipped one for --model)")
+    ex.add_argument("--activation-dynamics", action="store_true",
+                    help="the commands (the planner's profiles) are neural drive, filtered into activation by the "
+                         "parameter set's time constants (docs/activation.md)")
     ex.add_argument("--scheduler", default=None, help="main-sequence: address of a Dask scheduler (default: "
                                                      "$DASK_SCHEDULER_ADDRESS, else a local cluster)")
     ex.add_argument("--workers", type=int, default=None,

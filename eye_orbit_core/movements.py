@@ -39,8 +39,9 @@ def speed(t, los):
 def detect(t, los, threshold=THRESHOLD, min_peak=np.radians(MIN_PEAK_DEG_S), forces=None):
     """Movements in a series. t: (N,) s; los: (N, 3) unit lines of sight (orbit frame);
     forces: optional {muscle: (N,) N}. Returns a list of dicts (angles in degrees, times in s
-    and ms): onset_s, offset_s, duration_ms, amplitude_deg, peak_velocity_deg_s, start/end
-    yaw-pitch, direction (left/right/up/down by the larger component) and peak_force_N."""
+    and ms): onset_s, offset_s, duration_ms, amplitude_deg, peak_velocity_deg_s, peak_time_s,
+    acceleration_fraction, start/end yaw-pitch, direction (left/right/up/down by the larger
+    component) and peak_force_N."""
     t = np.asarray(t, float)
     los = np.asarray(los, float)
     v = speed(t, los)
@@ -83,6 +84,9 @@ def _describe(t, los, v, a, b, forces):
         "amplitude_deg": float(np.degrees(angle_between(start[None], end[None])[0])),
         "peak_velocity_deg_s": float(np.degrees(v[a:b + 1].max())),
         "peak_time_s": float(t[a + int(np.argmax(v[a:b + 1]))]),
+        # the acceleration phase's share of the duration (onset to peak speed): about 0.35-0.55 in
+        # human saccades, the larger share for the smaller ones (a near-symmetric bell)
+        "acceleration_fraction": float((t[a + int(np.argmax(v[a:b + 1]))] - t[a]) / (t[b] - t[a])) if b > a else None,
         "start_yaw_pitch_deg": [float(np.degrees(yaw0)), float(np.degrees(pitch0))],
         "end_yaw_pitch_deg": [float(np.degrees(yaw1)), float(np.degrees(pitch1))],
         "direction": direction,

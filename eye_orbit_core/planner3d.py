@@ -280,8 +280,10 @@ class ListingPlanner(SaccadePlanner):
         return np.linalg.solve(self.rest_jacobian(), np.radians([*(aim_deg * np.asarray(across)), 0.0]))
 
     def _held_at(self, start_deg):
-        """The static equilibrium a saccade from `start_deg` starts at (None: rest)."""
-        return None if self._key(start_deg) == (0.0, 0.0) else self.static_of(start_deg)
+        """The held start of a saccade from `start_deg` (SaccadePlanner._start_held; None: rest)."""
+        if self._key(start_deg) == (0.0, 0.0):
+            return None
+        return self.static_of(start_deg), self.step(start_deg)[1]
 
     def _start_at(self, start_deg):
         """Put the simulation at the held start, at rest in time (t = 0, no velocities)."""

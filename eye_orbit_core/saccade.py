@@ -371,7 +371,8 @@ class SaccadePlanner:
 
         if not self.search:
             return make(guess)
-        held = self._held[(direction in ("left", "right"), round(float(start_deg), 4))]
+        state = self._held[(direction in ("left", "right"), round(float(start_deg), 4))]
+        held = None if state is None else (state, start)
         pulse_s, burst, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0, held)
         prof = make(pulse_s, burst)
         prof.info["search"] = report
@@ -420,22 +421,26 @@ class SaccadePlanner:
                 g_prev = g
         return n_max, land, runs
 
-    def _start_held(self, state):
-        """Put the simulation at a held static equilibrium (None: rest), at rest in time
-        (t = 0, no velocities): where a saccade's search starts."""
+    def _start_held(self, held):
+        """Put the simulation at a held start, at rest in time (t = 0, no velocities): where a
+        saccade's search starts. held: (static equilibrium, the activations holding it), or
+        None: rest. With activation dynamics the activations and excitations are the holding
+        ones, as they are after a long hold."""
         sim = self.sim
         sim.reset()
-        if state is None:
+        if held is None:
             return
+        state, acts = held
         s = state.copy()
         s.t = 0.0
         for name in ("v", "vdot", "a"):
             getattr(s, name)[:] = 0.0
-        sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))))
+        dynamics = ((dict(acts), dict(acts)),) if getattr(sim, "activation_dynamics", None) else ()
+        sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))) + dynamics)
 
     def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0, held=None):
         """Pulse duration (and burst height) that land the eye on the target, from the held
-        equilibrium `held` (None: rest): one probe run holds the pulse and keeps the state at
+        start `held` (_start_held; None: rest): one probe run holds the pulse and keeps the state at
         every step; each candidate duration restarts from its snapshot and runs the slide-step
         until the eye stops (at most `settle` s); the landing error (gaze there minus target) is
         zeroed by a safeguarded secant on the step grid (_secant_in_bracket). The pulse is

@@ -102,3 +102,25 @@ def test_backend_options_that_do_not_fit_are_clear_errors_before_anything_is_wri
         cli.main(["experiment", *argv, "--out", str(out)])
     assert sorted(p.name for p in out.iterdir()) == ["forced-duction.json"]
     assert (out / "forced-duction.json").read_text() == "{}"
+
+
+def test_the_saccade_experiment_plans_through_activation_dynamics(tmp_path):
+    """`experiment saccade --backend rom --activation-dynamics`: the planner's profile is the
+    neural drive and the 5 ms activation stage delays the force, so the speed peaks later in the
+    movement than with the drive as activation, and the searched saccade still lands."""
+    import json
+
+    from eye_orbit_core import cli
+
+    def run(*extra):
+        out = tmp_path / ("on" if extra else "off")
+        assert cli.main(["experiment", "saccade", "--backend", "rom", "--amplitude", "10", "--direction", "right",
+                         "--out", str(out), *extra]) == 0
+        return json.loads((out / "saccade.json").read_text())
+
+    off, on = run(), run("--activation-dynamics")
+    assert off["simulation"]["activation_dynamics"] is None
+    assert on["simulation"]["activation_dynamics"]["tau_activation"] == pytest.approx(0.005)
+    main = [max(r["movements"], key=lambda m: m["amplitude_deg"]) for r in (off, on)]
+    assert main[1]["acceleration_fraction"] > 1.5 * main[0]["acceleration_fraction"], main
+    assert abs(on["amplitude_deg"] - 10.0) < 0.5 and on["profile"]["info"]["search"]["converged"]

@@ -95,7 +95,7 @@ def test_a_return_saccade_is_searched_from_its_held_start(rom_sim):
     prof = planner.plan(10.0, "left", start_deg=-10.0, t0=0.005)
     search = prof.info["search"]
     assert abs(search["landing_error_deg"]) <= 0.5, search
-    planner._start_held(planner._held[(True, -10.0)])
+    planner._start_held((planner._held[(True, -10.0)], planner.step_activations(-10.0, "left")))
     assert np.degrees(sim.model.gaze(sim.state)["fick_rad"][0]) == pytest.approx(-10.0, abs=0.06)
     stop, _ = _stop(sim, prof, 0)
     assert stop == pytest.approx(search["landing_error_deg"], abs=0.15)  # target 0: the error is the gaze

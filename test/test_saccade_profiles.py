@@ -78,6 +78,18 @@ def test_movement_metrics_of_a_minimum_jerk_saccade():
     assert m["duration_ms"] == pytest.approx(50.0 * (1 - 2 * 0.0592), abs=0.2)
     assert 13.5 < m["amplitude_deg"] < 14.0
     assert m["peak_force_N"]["MR"] == pytest.approx(0.4, abs=1e-3)
+    # symmetric profile: the peak halfway between onset and offset
+    assert m["acceleration_fraction"] == pytest.approx(0.5, abs=0.01)
+
+
+def test_acceleration_fraction_of_a_skewed_profile():
+    """Speed rising over 10 ms and falling over 30 ms (piecewise linear): the peak at a quarter
+    of the movement, onset and offset at 5 % of it."""
+    t = np.arange(0.0, 0.2, 1e-4)
+    v = np.interp(t, [0.05, 0.06, 0.09], [0.0, 1.0, 0.0])  # rad/s, shape only
+    yaw = np.cumsum(v) * 1e-4 * 10.0
+    (m,) = movements.detect(t, movements.line_of_sight_from_fick(np.stack([yaw, 0 * yaw], 1)))
+    assert m["acceleration_fraction"] == pytest.approx(0.25, abs=0.01)
 
 
 def test_two_movements_are_two():

@@ -54,6 +54,8 @@ def case(sim, direction, amplitude, progress=None):
         entry["error"] = f"stopped at t = {stop['t_s'] * 1e3:.0f} ms: {stop['reason']}"
     entry.update({k: res[k] for k in ("amplitude_deg", "duration_ms", "peak_velocity_deg_s",
                                       "overshoot_deg", "final_gaze_deg")})
+    main = max(res["movements"], key=lambda m: m["amplitude_deg"]) if res["movements"] else {}
+    entry["acceleration_fraction"] = main.get("acceleration_fraction")
     ag = res["profile"]["info"]["agonist"]
     entry["agonist"] = ag
     entry["peak_agonist_force_N"] = res["peak_force_N"][ag]

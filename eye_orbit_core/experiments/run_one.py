@@ -40,6 +40,7 @@ class Options:
     rom: str = None                  # the reduced model's file (default: the shipped one)
     scheduler: str = None            # main-sequence: a Dask scheduler's address (default: local cluster)
     workers: int = None              # main-sequence: local cluster worker processes (default: cores)
+    activation_dynamics: bool = False  # commands are neural drive, filtered by the set's time constants
 
 
 # what runs on the reduced model: the dynamic experiments that need no prescribed displacements
@@ -133,7 +134,8 @@ def _simulation(opts, **kw):
     from ..simulation import Simulation
     try:
         with progress_bar("resting equilibrium: static solves", lazy=True) as p:
-            return Simulation(opts.model, opts.parameter_set, progress=p, backend=opts.backend, rom=opts.rom, **kw)
+            return Simulation(opts.model, opts.parameter_set, progress=p, backend=opts.backend, rom=opts.rom,
+                              activation_dynamics=opts.activation_dynamics or None, **kw)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         raise ExperimentError(f"eye-orbit experiment {opts.name}: {e}")
 
@@ -141,7 +143,7 @@ def _simulation(opts, **kw):
 def backend_of(sim):
     """What a result records of the backend it ran on (and of the reduced model's file)."""
     d = sim.describe()
-    return {k: d[k] for k in ("backend", "rom_file", "rom_sha256", "rom_modes") if k in d}
+    return {k: d[k] for k in ("backend", "rom_file", "rom_sha256", "rom_modes", "activation_dynamics") if k in d}
 
 
 def _dt(opts):
@@ -313,7 +315,7 @@ def run_main_sequence(opts):
     # the saccades are independent: Dask tasks, one stored file each (a killed run resumes), each
     # worker with the simulation of the same spec (its rest from the cache this one warmed)
     spec = {"model": opts.model, "parameter_set": opts.parameter_set, "dt": _dt(opts), "max_cuts": MAX_CUTS,
-            "backend": opts.backend, "rom": opts.rom}
+            "backend": opts.backend, "rom": opts.rom, "activation_dynamics": opts.activation_dynamics or None}
     described = sim.describe()
     version = [described["model_hash"], described.get("rom_sha256"), report.git_commit()]
     cluster = tasks.Cluster(opts.scheduler, opts.workers)
