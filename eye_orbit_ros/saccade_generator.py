@@ -25,7 +25,8 @@ positions as a flat list [yaw1, pitch1, yaw2, pitch2, ...], deg; unset by defaul
 replaces targets_deg and axis, for any model), or amplitude_deg + direction for one saccade
 (used when targets_deg is empty), start_delay and interval (s of simulated time, counted
 from the first tick the generator sees), repeat, topic and joint_states_topic (`{eye}` is
-replaced by each eye's name), burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search.
+replaced by each eye's name), burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search,
+activation_dynamics (true: plan the neural drive for a node with activation_dynamics true).
 
 Ticks: with one eye, the node's /clock; with several, each eye's ~/joint_states stamps (only one
 node can publish /clock), so every eye gets its profile at its own simulation time.
@@ -243,10 +244,13 @@ class SaccadeGenerator(Node):
         d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from the held "
                                                            "start); false: pulse_fraction x main-sequence duration",
                                               read_only=True))
+        d("activation_dynamics", False, ParameterDescriptor(
+            description="true: plan the neural drive for an eye_dynamics with activation_dynamics true (the "
+                        "search simulates the activation stage); false: plan the activations", read_only=True))
         p = {n: self.get_parameter(n).value for n in
              ("model", "parameter_set", "backend", "rom", "eye", "eyes", "mode", "axis", "targets_deg",
               "amplitude_deg", "direction", "start_delay", "interval", "repeat", "topic", "joint_states_topic",
-              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search")}
+              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search", "activation_dynamics")}
         try:
             p["gaze_targets_deg"] = gaze_pairs(self.get_parameter("gaze_targets_deg").value)
         except ParameterUninitializedException:
@@ -270,7 +274,8 @@ class SaccadeGenerator(Node):
             log.info(f"building the {p['model']} model ({p['parameter_set']}, {name} eye, backend {p['backend']}) "
                      "to plan with; the first start on a model computes its resting equilibrium (~30 s on coarse), "
                      "later starts read it from the cache")
-            sim = Simulation(p["model"], p["parameter_set"], name, backend=p["backend"], rom=p["rom"] or None,
+            drive = {"activation_dynamics": True} if p["activation_dynamics"] else {}
+            sim = Simulation(p["model"], p["parameter_set"], name, backend=p["backend"], rom=p["rom"] or None, **drive,
                              progress=log_reporter(log.info, f"resting equilibrium, static solves (at most "
                                                              f"{REST_SOLVES_MAX})", REST_SOLVES_MAX,
                                                    every_s=PROGRESS_EVERY_S))

@@ -197,7 +197,8 @@ def test_the_pulse_search_lands_a_vertical_saccade_on_both_components():
 class FakeSim6:
     built = []
 
-    def __init__(self, model, parameter_set, eye, backend=None, rom=None, progress=None):
+    def __init__(self, model, parameter_set, eye, backend=None, rom=None, progress=None, activation_dynamics=None):
+        self.activation_dynamics = activation_dynamics
         six = model.endswith("6")
         self.muscles = list(SIX if six else SIX[:4])
         self.rest_activations = {m: REST6[m] for m in self.muscles}
@@ -300,3 +301,10 @@ def test_a_small_3d_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst()
     assert dict(search["burst_trials"])[1.0] > 1.0, search  # the full burst overshoots (up: -pitch)
     assert 0.0 < prof.info["burst_fraction"] < 1.0
     assert search["converged"] and np.hypot(*search["landing_error_deg"]) <= p.landing_tolerance_deg, search
+
+
+@pytest.mark.ros
+def test_the_generator_plans_the_drive_for_a_node_with_activation_dynamics(generator6):
+    """activation_dynamics true: the planning simulation filters the commands as the node does."""
+    assert generator6(model="coarse", targets_deg=[-10.0]).eyes[0].sim.activation_dynamics is None
+    assert generator6(model="coarse", targets_deg=[-10.0], activation_dynamics=True).eyes[0].sim.activation_dynamics
