@@ -92,7 +92,8 @@ def run_cases(fn, cases, store, scheduler=None, workers=None, progress=None, cli
 
     Cases already in `store` are loaded, not run again. Results are written one file each as they
     finish (any order); the returned dict is in the order of `cases`. progress(done, total) is
-    called as cases finish. A failing case raises after the cases finished so far are stored."""
+    called as cases finish and every HEARTBEAT_S s between. A failing case raises after the
+    cases finished so far are stored."""
     from distributed import wait
     store = Path(store)
     store.mkdir(parents=True, exist_ok=True)
@@ -113,7 +114,7 @@ def run_cases(fn, cases, store, scheduler=None, workers=None, progress=None, cli
                     finished, pending = wait(pending, timeout=HEARTBEAT_S, return_when="FIRST_COMPLETED")
                 except TimeoutError:  # nothing finished within HEARTBEAT_S
                     finished = ()
-                for fut in finished:
+                for fut in sorted(finished, key=lambda f: f.status == "error"):  # the good ones stored first
                     k = futures[fut]
                     result = fut.result()  # re-raises a case's exception here
                     _save(_path(store, k), result)

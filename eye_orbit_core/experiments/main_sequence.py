@@ -105,8 +105,8 @@ def case_task(spec, direction, amplitude):
 def run_tasks(spec, version, amplitudes, directions, store, cluster, progress=None, on_case=None):
     """The cases as Dask tasks (tasks.run_cases: each finished case is stored in `store` as it
     arrives, so a killed run resumes; a case stored by an earlier run of the same `version`, a
-    string naming everything else a result depends on: the model's hash, the reduced model's
-    file hash, the code's commit, is read, not run). cluster: a tasks.Cluster, connected
+    JSON-able value naming everything else a result depends on: the model's hash, the reduced
+    model's file hash, the code's commit, is read, not run). cluster: a tasks.Cluster, connected
     only if a case is missing. Returns the summary, its cases in the order asked for; on_case
     and progress(cases done, cases) as for run()."""
     from .. import tasks
