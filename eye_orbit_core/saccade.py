@@ -458,11 +458,14 @@ class SaccadePlanner:
                 make, t0, PROBE_SPAN * guess, gaze=lambda: sim.model.gaze(sim.state)["fick_rad"][axis],
                 speed=lambda g, g_prev: sign * (g - g_prev) / dt, passed=lambda g: sign * (g - target) > 0)
 
-            def landing(n):
-                """Gaze error (rad, along the direction) where the eye stops after a pulse ending
-                at step n."""
-                land(n)
+            def error():
+                """Gaze error (rad, along the direction) where the simulation is."""
                 return sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target)
+
+            def landing(n):
+                """The error where the eye stops after a pulse ending at step n."""
+                land(n)
+                return error()
 
             n0 = int(np.ceil(t0 / dt)) + 1
             tol = np.radians(self.landing_tolerance_deg)
@@ -495,17 +498,16 @@ class SaccadePlanner:
                         if n in trials:
                             break
                 best = min(trials, key=lambda k: abs(trials[k]))
-            burst, error, bursts = 1.0, trials[best], {}
-            if error > tol and best == n0 + 1 and len(trials) < self.max_trials:
-                bursts, _ = self._search_burst(
-                    make, best, t0, held, lambda: sign * (sim.model.gaze(sim.state)["fick_rad"][axis] - target),
-                    error, np.radians(amplitude_deg), tol, self.max_trials - len(trials), runs)
+            burst, landed, bursts = 1.0, trials[best], {}
+            if landed > tol and best == n0 + 1 and len(trials) < self.max_trials:
+                bursts, _ = self._search_burst(make, best, t0, held, error, landed, np.radians(amplitude_deg), tol,
+                                               self.max_trials - len(trials), runs)
                 burst = min(bursts, key=lambda b: abs(bursts[b]))
-                error = bursts[burst]
+                landed = bursts[burst]
         finally:  # also when a trial fails: the simulation is back at rest, holding its activations
             sim.reset()
         report = {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
-                  "converged": bool(abs(error) <= tol), "landing_error_deg": float(np.degrees(error)),
+                  "converged": bool(abs(landed) <= tol), "landing_error_deg": float(np.degrees(landed)),
                   "steps": runs["steps"]}
         if bursts:
             report["burst_trials"] = [(b, float(np.degrees(e))) for b, e in bursts.items()]

@@ -73,6 +73,11 @@ def _save(path, result):
     os.replace(tmp, path)  # a killed writer leaves no half-written case behind
 
 
+def is_stored(store, key):
+    """Whether a case has finished (its file is in the store), without reading it."""
+    return _path(store, key).is_file()
+
+
 def load_case(store, key):
     """The stored result of one case (None if it has not finished)."""
     path = _path(store, key)

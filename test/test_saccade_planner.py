@@ -126,7 +126,7 @@ def test_reduced_static_solves_with_the_cheap_tangent_reach_the_exact_ones_equil
     cheap.exact_tangent = False
     assert exact[0] > 5.0  # the LR turns a left eye to the left (+yaw)
     assert np.allclose(solve(cheap), exact, atol=1e-4)
-    assert cheap._factored_with is False  # the cheap tangent did it
+    assert cheap.solvers[True].factorizations == 0  # the cheap tangent did it
     failing = sim.static_solver(settings)
     failing.exact_tangent = False
     solve_with = failing._solve_with
@@ -137,7 +137,7 @@ def test_reduced_static_solves_with_the_cheap_tangent_reach_the_exact_ones_equil
         return solve_with(volume_hessian, *args)
     failing._solve_with = cheap_fails
     assert np.allclose(solve(failing), exact, atol=1e-4)
-    assert failing._factored_with is True
+    assert failing.solvers[True].factorizations > 0
 
 
 def test_a_small_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst(rom_sim):

@@ -117,7 +117,7 @@ def run_tasks(spec, version, amplitudes, directions, store, cluster, progress=No
             h = hashlib.sha256(json.dumps([spec, version, d, A], sort_keys=True).encode()).hexdigest()[:12]
             keyed[f"{d}-{A:g}-{h}"] = {"spec": spec, "direction": d, "amplitude": float(A)}
     n = len(keyed)
-    missing = [k for k in keyed if tasks.load_case(store, k) is None]
+    missing = [k for k in keyed if not tasks.is_stored(store, k)]
 
     reported = [None]
 

@@ -190,7 +190,7 @@ def _run(cluster, cases, store, what, model, parameter_set, backend="fe", rom=No
     keyed = {ts.key(c, [hashes, backend]): c for c in cases}
     kwargs = {k: {"model": model, "parameter_set": parameter_set, "case": c, "backend": backend, "rom": rom,
                   "keep_states": keep_states} for k, c in keyed.items()}
-    missing = [k for k in keyed if not tasks._path(store, k).is_file()]
+    missing = [k for k in keyed if not tasks.is_stored(store, k)]
     stored = len(kwargs) - len(missing)
     # the ETA is of the cases to run: those read from the store take no time
     bar = progress_mod.bar(f"{what} ({stored} of {len(kwargs)} in the store): Dask tasks done", len(missing))

@@ -49,9 +49,10 @@ class ReducedStaticSolver(StaticSolver):
 
     def __init__(self, reduced_problem, settings=None, max_cuts=6, exact_tangent=True):
         super().__init__(reduced_problem, settings, max_cuts)
-        self.solver = SecantSolver(self.settings.shift_indefinite)
+        # a kept inverse per tangent (with the volume Hessians: True), so one is never reused for the other
+        self.solvers = {v: SecantSolver(self.settings.shift_indefinite) for v in (False, True)}
+        self.solver = self.solvers[True]
         self.exact_tangent = exact_tangent
-        self._factored_with = None  # which tangent the kept inverse is of
 
     def _predict(self, trial, t):
         pass
@@ -71,9 +72,7 @@ class ReducedStaticSolver(StaticSolver):
 
     def _solve_with(self, volume_hessian, state, t_end, steps):
         pb = self.problem
-        if volume_hessian != self._factored_with:
-            self.solver._tag = None  # a kept inverse of the other tangent is not reused
-        self._factored_with = volume_hessian
+        self.solver = self.solvers[volume_hessian]
         kept, pb.volume_hessian = pb.volume_hessian, volume_hessian
         try:
             return super().solve(state, t_end, steps)
