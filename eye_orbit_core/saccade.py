@@ -248,8 +248,27 @@ class SaccadePlanner:
         self._steps = {}
         self._held = {}  # the steps' static equilibria (None: rest), where a search starts from
         self._last_static = None  # (activations, state) of the last static solve
+        self._solver = None  # _static_solver()
         self.static_solves = 0
         self.solves = 0  # static solves and time steps: what progress(k) counts
+
+    def _reduced(self):
+        return getattr(self.sim, "backend", "fe") == "rom"
+
+    def _static_solver(self):
+        """The static solver of this planner's solves, kept: on a reduced model its secant-updated
+        inverse carries over from one solve to the next (the secant's candidates are close).
+        There modified Newton with secant updates, as its tangent costs several residuals (2.4x
+        less CPU per solve on the coarse eye, the same gaze to 1e-6 deg), and the cheap tangent
+        first, walked in one pseudo-time step (halved where it fails): the walk's intermediate
+        equilibria cost 8-17 iterations each (docs/rom.md, "the planner's static solves")."""
+        if self._solver is None:
+            reduced = self._reduced()
+            self._solver = self.sim.static_solver(
+                NewtonSettings(rtol=STATIC_RTOL, increment_tol=STATIC_INCREMENT_TOL, max_iterations=40,
+                               shift_indefinite=True, reuse_tangent=reduced, reuse_ratio=0.5),
+                exact_tangent=not reduced)
+        return self._solver
 
     def _solved(self):
         self.solves += 1
@@ -269,14 +288,9 @@ class SaccadePlanner:
         start, s = self._last_static or (sim.rest_activations, sim.rest_state)
         s = s.copy()
         s.t = 0.0
-        # on a reduced model, modified Newton with secant updates: its tangent costs several
-        # residuals (2.4x less CPU per solve on the coarse eye, the same gaze to 1e-6 deg)
-        reduced = getattr(sim, "backend", "fe") == "rom"
-        solver = sim.static_solver(NewtonSettings(rtol=STATIC_RTOL, increment_tol=STATIC_INCREMENT_TOL,
-                                                  max_iterations=40, shift_indefinite=True, reuse_tangent=reduced,
-                                                  reuse_ratio=0.5))
+        steps = 1 if self._reduced() else 2 if self._last_static else 4
         with m.driven_by(ramp(start, activations)):
-            s = solver.solve(s, 1.0, steps=2 if self._last_static else 4)
+            s = self._static_solver().solve(s, 1.0, steps=steps)
         self.static_solves += 1
         self._solved()
         self._last_static = (dict(activations), s)

@@ -140,8 +140,8 @@ class FEEye:
     def integrator(self, rho_inf, newton, max_cuts):
         return GeneralizedAlpha(self.problem, rho_inf, newton, max_cuts=max_cuts)
 
-    def static_solver(self, settings=None, max_cuts=6):
-        return StaticSolver(self.problem, settings, max_cuts)
+    def static_solver(self, settings=None, max_cuts=6, exact_tangent=True):
+        return StaticSolver(self.problem, settings, max_cuts)  # the FE tangent is always exact
 
     def full_state(self, state):
         return state
@@ -321,9 +321,11 @@ class Simulation:
         """What is stepped: the FE Problem, or the ReducedProblem of backend "rom"."""
         return self._eye.problem
 
-    def static_solver(self, settings=None, max_cuts=6):
-        """A static solver (StaticSolver's interface) on the stepped problem."""
-        return self._eye.static_solver(settings, max_cuts)
+    def static_solver(self, settings=None, max_cuts=6, exact_tangent=True):
+        """A static solver (StaticSolver's interface) on the stepped problem. exact_tangent=False:
+        on the reduced model, the tangent without the groups' volume Hessians first (a quarter of
+        the cost), the exact one only where that does not converge; the FE ignores it."""
+        return self._eye.static_solver(settings, max_cuts, exact_tangent)
 
     def full_state(self, state=None):
         """The FE State of `state` (default: the current one), lifted from a reduced one."""
