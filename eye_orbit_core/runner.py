@@ -345,15 +345,7 @@ class Runner:
             msg = f"the step to t = {sim.t:.6f} s left a non-finite state; paused (call ~/reset)"
             return self._fail(msg, msg)
         self._step_index += 1
-        # a reduced backend says when its state leaves the envelope it was trained on (the FE
-        # backend never does; the tests' stand-in simulations do not have the method)
-        check = getattr(sim, "envelope_warnings", None)
-        envelope = tuple(check()) if check is not None else ()
-        if envelope:
-            self._warn("envelope", f"t = {sim.t:.6f} s: outside the reduced model's training envelope: "
-                       + "; ".join(envelope))
         with self._cond:
-            self._envelope = envelope
             self._t = sim.t
             self.counters["steps"] += 1
             self._stats.append((rep.wall_time, rep.iterations, rep.residual, rep.substeps))
@@ -361,6 +353,16 @@ class Runner:
             decim = self._decim
         if manual or self._step_index % decim == 0:
             self._emit(sim.outputs(), ns(sim.t))
+        # a reduced backend says when its state leaves the envelope it was trained on, and when a
+        # tension just published is none the FE gives (the FE backend never does; the tests'
+        # stand-in simulations do not have the method)
+        check = getattr(sim, "envelope_warnings", None)
+        envelope = tuple(check()) if check is not None else ()
+        if envelope:
+            self._warn("envelope", f"t = {sim.t:.6f} s: outside the reduced model's training envelope: "
+                       + "; ".join(envelope))
+        with self._cond:
+            self._envelope = envelope
         return True, (f"stepped to t = {sim.t:.6f} s ({rep.iterations} Newton iterations, "
                       f"{rep.wall_time * 1e3:.1f} ms)")
 

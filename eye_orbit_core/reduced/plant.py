@@ -17,6 +17,11 @@ from .reduced_problem import Lift
 
 ROM_DIR = resources.files("eye_orbit_core") / "data" / "rom"
 ENVELOPE_MARGIN = 0.1  # of a trained range, on either side, before a state counts as outside it
+# A meshed muscle's tension above this many times its maximal active force (max_active_stress x
+# its mean cross-section, 1.2-1.5 N for the calibrated recti) is no FE tension: the FE's stay
+# below 0.8 N in every validated movement (docs/validation.md), while a reduced state can put
+# tens of newtons on the few elements across the section inside the trained envelope (docs/rom.md)
+TENSION_LIMIT = 2.0
 
 
 def shipped_path(model_name):
@@ -114,6 +119,11 @@ class ReducedEye:
         self._distal = Lift(pb, rp.Vn, rp.u_rest, np.concatenate([model._distal[m] for m in meshed]))
         self._distal_split = np.cumsum([len(model._distal[m]) for m in meshed])[:-1]
         self._meshed = meshed
+        stress = model.cfg["muscle"].get("max_active_stress") \
+            if model.cfg["muscle"]["activation_mapping"] != "identity" else None
+        self.tension_limit = {m: TENSION_LIMIT * stress * model.muscle_area(m) for m in meshed} if stress else {}
+        self._tensions = (None, None, {})  # (state key, activations, {muscle: N}) of the last muscle_forces
+        # at the held activations
         env = rom.metadata.get("envelope") or {}
         self.envelope = {k: np.asarray(v, float) for k, v in env.items() if k in ("q_min", "q_max")}
         self.activation_range = {k: env[k] for k in ("activation_min", "activation_max") if k in env}
@@ -140,6 +150,9 @@ class ReducedEye:
     def muscle_forces(self, state, activations=None):
         m = self.model
         out = {k: -self.section[k](state, m.w_a(k, activations=activations)) for k in self._meshed}
+        if activations is None:  # the held activations: what the node publishes, checked by envelope_warnings
+            self._tensions = (_state_key(state), dict(m.activation),
+                              {k: float(np.linalg.norm(out[k])) for k in self._meshed})
         if m.cables:
             bs, d = state.bodies[0], self.problem.body_dof0[0]
             for k, c in m.cables.items():
@@ -175,7 +188,9 @@ class ReducedEye:
     # ------------------------------------------------------------------ envelope
     def envelope_warnings(self, state, activations):
         """What about this state lies outside what training saw (by more than ENVELOPE_MARGIN of
-        each trained range): reduced coordinates and activations. Empty inside."""
+        each trained range): reduced coordinates and activations. Empty inside. Also a tension
+        above TENSION_LIMIT, where the last muscle_forces were of this state at the held
+        activations (the published ones: the node's outputs)."""
         out = []
         if self.envelope:
             lo, hi = self.envelope["q_min"], self.envelope["q_max"]
@@ -191,4 +206,17 @@ class ReducedEye:
                 if k in amin and not amin[k] - ENVELOPE_MARGIN * (amax[k] - amin[k]) - 1e-9 <= a <= \
                         amax[k] + ENVELOPE_MARGIN * (amax[k] - amin[k]) + 1e-9:
                     out.append(f"activation of {k} {a:.3f} outside the trained [{amin[k]:.3f}, {amax[k]:.3f}]")
+        key, held, tensions = self._tensions
+        if tensions and activations == held and key == _state_key(state):
+            for k, T in tensions.items():
+                if k in self.tension_limit and not T <= self.tension_limit[k]:
+                    out.append(f"{k} tension {T:.3g} N above {TENSION_LIMIT:g}x its maximal active force "
+                               f"({self.tension_limit[k] / TENSION_LIMIT:.3g} N): no FE tension, the reduced "
+                               "state's strain across the section is not the FE's")
         return out
+
+
+def _state_key(state):
+    """What a reduced state's outputs depend on, as bytes: time, coordinates, body poses, velocities."""
+    return b"".join([np.float64(state.t).tobytes(), state.q.tobytes(), state.v.tobytes()]
+                    + [b.R.tobytes() + b.c.tobytes() for b in state.bodies])
