@@ -466,7 +466,8 @@ class Simulation:
         forces = self._eye.muscle_forces(s) if forces is None else forces
         points = self._eye.section_points(s)
         centre = self.model.globe.centre + s.bodies[0].c
-        return sum((np.cross(points[k] - centre, f) for k, f in forces.items()), np.zeros(3))
+        arms = np.array([points[k] for k in forces]) - centre
+        return np.cross(arms, np.array(list(forces.values()))).sum(axis=0)
 
     def describe(self):
         """Metadata a log needs to reproduce the run."""
