@@ -132,6 +132,12 @@ def test_planner_statics_run_on_the_reduced_model(fe_run, rom_file):
     assert isinstance(s, reduced.ReducedState)
     yaw = np.degrees(fick_angles(s.bodies[0].R)[0])
     assert yaw < -0.5  # MR pulls a left eye to the right (-yaw)
+    # one kept solver, the cheap tangent first, one pseudo-time step (docs/rom.md)
+    solver = planner._static_solver()
+    assert solver.exact_tangent is False and solver.solvers[True].factorizations == 0
+    assert [t for t, _ in solver.history] == [1.0]
+    planner.static_state(dict(a, MR=0.25))
+    assert planner._static_solver() is solver and len(solver.history) == 2
 
 
 def test_bad_rom_arguments_are_clear_errors(rom_file, tmp_path):
