@@ -124,6 +124,7 @@ class Runner:
         self._last = None                       # last StepReport
         self._last_output_ns = 0
         self._envelope = ()        # Simulation.envelope_warnings() after the last step
+        self._tension = ()         # Simulation.tension_warnings() after the last step
         self._starts = deque()                  # (wall, sim time) at each paced step start
         self._step_index = 0
         self._warned = {}
@@ -354,15 +355,19 @@ class Runner:
         if manual or self._step_index % decim == 0:
             self._emit(sim.outputs(), ns(sim.t))
         # a reduced backend says when its state leaves the envelope it was trained on, and when a
-        # tension just published is none the FE gives (the FE backend never does; the tests'
-        # stand-in simulations do not have the method)
-        check = getattr(sim, "envelope_warnings", None)
+        # tension just published is none the FE gives; each its own warning, so that one does not
+        # throttle the other (the FE backend says neither; the tests' stand-in simulations do not
+        # have the methods)
+        check, tension_check = getattr(sim, "envelope_warnings", None), getattr(sim, "tension_warnings", None)
         envelope = tuple(check()) if check is not None else ()
+        tensions = tuple(tension_check()) if tension_check is not None else ()
         if envelope:
             self._warn("envelope", f"t = {sim.t:.6f} s: outside the reduced model's training envelope: "
                        + "; ".join(envelope))
+        if tensions:
+            self._warn("tension", f"t = {sim.t:.6f} s: a published tension no FE gives: " + "; ".join(tensions))
         with self._cond:
-            self._envelope = envelope
+            self._envelope, self._tension = envelope, tensions
         return True, (f"stepped to t = {sim.t:.6f} s ({rep.iterations} Newton iterations, "
                       f"{rep.wall_time * 1e3:.1f} ms)")
 
@@ -377,7 +382,7 @@ class Runner:
             self._timed_out = False
             self._reanchor = True
             self._t = self.sim.t
-            self._envelope = ()
+            self._envelope = self._tension = ()
             self._last_output_ns = 0  # diagnostics are stamped in the new run's time
             self._changed()
         self._step_index = 0
@@ -500,17 +505,19 @@ class Runner:
 
     def status(self):
         """The Status for diagnostics; the step statistics window restarts with every call.
-        WARN below 90 % of a positive target while running or when the reduced state is outside its
-        trained envelope, ERROR after a solver failure."""
+        WARN below 90 % of a positive target while running, when the reduced state is outside its
+        trained envelope or a published tension is none the FE gives, ERROR after a solver failure."""
         measured = self.measured_rtf()
         with self._cond:
             stats = list(self._stats)
             self._stats.clear()
             paused, error, rtf, c, last = self._paused, self._error, self._rtf, dict(self.counters), self._last
-            t, last_out, envelope = self._t, self._last_output_ns, self._envelope
+            t, last_out, envelope, tension = self._t, self._last_output_ns, self._envelope, self._tension
         warnings = []
         if envelope:
             warnings.append("outside the reduced model's training envelope: " + "; ".join(envelope))
+        if tension:
+            warnings.append("a published tension no FE gives: " + "; ".join(tension))
         if not paused and rtf > 0 and measured is not None and measured < WARN_RTF_FRACTION * rtf:
             warnings.append(f"real-time factor {measured:.3g} below target {rtf:.3g} (the solver cannot keep up)")
         if error:
@@ -529,4 +536,4 @@ class Runner:
             iterations_mean=sum(s[1] for s in stats) / len(stats) if stats else None,
             iterations_last=last.iterations if last else None, residual_last=last.residual if last else None,
             substeps_max=max(s[3] for s in stats) if stats else None, last_output_ns=last_out,
-            envelope_warnings=envelope)
+            envelope_warnings=envelope + tension)

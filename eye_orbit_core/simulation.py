@@ -336,6 +336,12 @@ class Simulation:
         inside the envelope, and always for the FE backend): its error bound no longer holds."""
         return self._eye.envelope_warnings(self.state, self.model.activation)
 
+    def tension_warnings(self):
+        """The tensions of the last outputs() that no FE gives (above twice the muscle's maximal
+        active force: the reduced backend, docs/rom.md); empty otherwise and for the FE backend."""
+        check = getattr(self._eye, "tension_warnings", None)
+        return check(self.state, self.model.activation) if check is not None else []
+
     @property
     def rest_state(self):
         """A copy of the resting equilibrium (static: no velocities)."""

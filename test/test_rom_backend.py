@@ -111,16 +111,18 @@ def test_a_published_tension_no_fe_gives_is_warned(fe_run, rom_file):
     assert set(limits) == {"LR", "MR", "SR", "IR"}
     # the limit is TENSION_LIMIT x max_active_stress x the mean cross-section: 1.2-1.5 N of active force
     assert all(1.0 < L / TENSION_LIMIT < 1.6 for L in limits.values())
-    assert not any("tension" in w for w in sim.envelope_warnings())  # near rest: far below
+    assert sim.tension_warnings() == []  # near rest: far below
     # limits below the published tensions stand in for a reduced state with a runaway tension
     eye.tension_limit = {k: 0.5 * tensions[k] for k in limits}
-    warned = [w for w in sim.envelope_warnings() if "tension" in w]
+    warned = sim.tension_warnings()
+    assert not any("tension" in w for w in sim.envelope_warnings())  # its own list: warned on its own
     assert len(warned) == 4 and any(w.startswith("MR tension") and "maximal active force" in w for w in warned)
     sim.step()  # a state whose tensions were not computed: nothing to check
-    assert not any("tension" in w for w in sim.envelope_warnings())
+    assert sim.tension_warnings() == []
     sim.outputs()
     sim.set_activations(dict(sim.rest_activations, MR=sim.rest_activations["MR"] + 0.01))
-    assert not any("tension" in w for w in sim.envelope_warnings())  # those were of other activations
+    assert sim.tension_warnings() == []  # those were of other activations
+    assert Simulation("coarse").tension_warnings() == []
 
 
 def test_planner_statics_run_on_the_reduced_model(fe_run, rom_file):

@@ -669,7 +669,23 @@ def test_diagnostics_name_the_backend_and_warn_outside_the_envelope(local_node):
     kv = {k.key: k.value for k in st.values}
     assert st.level == DiagnosticStatus.WARN and outside in st.message and "training envelope" in st.message
     assert kv["envelope_warnings"] == outside and kv["state"] == "running"
-    sim.envelope_warnings = lambda: []  # back inside: OK again after the next step
+    # a runaway tension is its own warning, logged beside the envelope's (neither throttles the other)
+    runaway = "SR tension 4.77 N above 2x its maximal active force (1.19 N)"
+    sim.tension_warnings = lambda: [runaway]
+    node.runner._warned.clear()
+    logged = []
+    warn = node.runner.log.warning
+    node.runner.log.warning = lambda text: logged.append(text)
+    try:
+        assert node.runner.step()[0]
+    finally:
+        node.runner.log.warning = warn
+    assert len(logged) == 2 and outside in logged[0] and runaway in logged[1]
+    st = node.diagnostics()[0].status[0]
+    kv = {k.key: k.value for k in st.values}
+    assert st.level == DiagnosticStatus.WARN and runaway in st.message and "no FE gives" in st.message
+    assert kv["envelope_warnings"] == f"{outside}; {runaway}"
+    sim.envelope_warnings = sim.tension_warnings = lambda: []  # back inside: OK again after the next step
     assert node.runner.step()[0]
     assert node.diagnostics()[0].status[0].level == DiagnosticStatus.OK
 

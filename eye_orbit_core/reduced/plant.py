@@ -188,9 +188,7 @@ class ReducedEye:
     # ------------------------------------------------------------------ envelope
     def envelope_warnings(self, state, activations):
         """What about this state lies outside what training saw (by more than ENVELOPE_MARGIN of
-        each trained range): reduced coordinates and activations. Empty inside. Also a tension
-        above TENSION_LIMIT, where the last muscle_forces were of this state at the held
-        activations (the published ones: the node's outputs)."""
+        each trained range): reduced coordinates and activations. Empty inside."""
         out = []
         if self.envelope:
             lo, hi = self.envelope["q_min"], self.envelope["q_max"]
@@ -206,14 +204,19 @@ class ReducedEye:
                 if k in amin and not amin[k] - ENVELOPE_MARGIN * (amax[k] - amin[k]) - 1e-9 <= a <= \
                         amax[k] + ENVELOPE_MARGIN * (amax[k] - amin[k]) + 1e-9:
                     out.append(f"activation of {k} {a:.3f} outside the trained [{amin[k]:.3f}, {amax[k]:.3f}]")
-        key, held, tensions = self._tensions
-        if tensions and activations == held and key == _state_key(state):
-            for k, T in tensions.items():
-                if k in self.tension_limit and not T <= self.tension_limit[k]:
-                    out.append(f"{k} tension {T:.3g} N above {TENSION_LIMIT:g}x its maximal active force "
-                               f"({self.tension_limit[k] / TENSION_LIMIT:.3g} N): no FE tension, the reduced "
-                               "state's strain across the section is not the FE's")
         return out
+
+    def tension_warnings(self, state, activations):
+        """The tensions above TENSION_LIMIT, where the last muscle_forces were of this state at
+        these held activations (the published ones: the node's outputs); else empty. Inside the
+        envelope too a reduced state can be far from the FE's across a muscle's section."""
+        key, held, tensions = self._tensions
+        if not tensions or activations != held or key != _state_key(state):
+            return []
+        return [f"{k} tension {T:.3g} N above {TENSION_LIMIT:g}x its maximal active force "
+                f"({self.tension_limit[k] / TENSION_LIMIT:.3g} N): no FE tension, the reduced state's strain "
+                "across the section is not the FE's"
+                for k, T in tensions.items() if k in self.tension_limit and not T <= self.tension_limit[k]]
 
 
 def _state_key(state):
