@@ -8,7 +8,7 @@ from eye_orbit_core.integrators import StaticSolver
 from eye_orbit_core.materials import neo_hooke
 from eye_orbit_core.meshing import spherical_shell
 from eye_orbit_core.problem import Problem
-from eye_orbit_core.rigid import RigidBody, exp_so3, hat, log_so3, quaternion
+from eye_orbit_core.rigid import RigidBody, exp_so3, hat, log_so3, quaternion, right_jacobian_inv
 
 A_IN, B_OUT, G = 0.01, 0.02, 1000.0
 AXIS = np.array([0.0, 0.6, 0.8])
@@ -86,6 +86,19 @@ def test_exp_log_round_trip(rng):
     for _ in range(10):
         R = random_rotation(rng)
         assert np.allclose(exp_so3(log_so3(R)), R, atol=1e-9)
+
+
+def test_right_jacobian_inverse_is_the_derivative_of_log(rng):
+    """log(exp(phi) exp(d)) = phi + J_r^-1(phi) d + O(d^2): columns against central differences,
+    on both sides of the series branch (|phi| < 1e-3) and up to 3 rad."""
+    eps = 1e-6
+    for th in (0.0, 1e-6, 5e-4, 2e-3, 0.1, 1.0, 3.0):
+        phi = random_unit(rng) * th
+        J = right_jacobian_inv(phi)
+        R = exp_so3(phi)
+        fd = np.column_stack([(log_so3(R @ exp_so3(eps * e)) - log_so3(R @ exp_so3(-eps * e))) / (2 * eps)
+                              for e in np.eye(3)])
+        assert np.allclose(J, fd, atol=1e-8), f"|phi| = {th}: {np.abs(J - fd).max():.2e}"
 
 
 def test_hat_is_cross_product(rng):
