@@ -1,7 +1,8 @@
 """The reduced eye behind ``Simulation(backend="rom")``: a trained ReducedModel on its FE
 EyeModel, and what the simulation reads of a state (muscle forces, path lengths, the points
 the tensions act at, the full field), computed from the reduced state without a full
-assembly. Also the trained envelope: where the model's error bound was measured.
+assembly. Also the trained envelope (where the model's error bound was measured) and the
+tensions no FE gives.
 """
 import hashlib
 from importlib import resources
