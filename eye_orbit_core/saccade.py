@@ -256,12 +256,13 @@ class SaccadePlanner:
         return getattr(self.sim, "backend", "fe") == "rom"
 
     def _static_solver(self):
-        """The static solver of this planner's solves, kept: on a reduced model its secant-updated
-        inverse carries over from one solve to the next (the secant's candidates are close).
-        There modified Newton with secant updates, as its tangent costs several residuals (2.4x
-        less CPU per solve on the coarse eye, the same gaze to 1e-6 deg), and the cheap tangent
-        first, walked in one pseudo-time step (halved where it fails): the walk's intermediate
-        equilibria cost 8-17 iterations each (docs/rom.md, "the planner's static solves")."""
+        """The one static solver of this planner's solves. On a reduced model: modified Newton
+        with secant updates, as a reduced tangent costs several residuals (2.4x less CPU per
+        solve on the coarse eye, the same gaze to 1e-6 deg), its inverse carried over from one
+        solve to the next (the secant's candidates are close), and the cheap tangent first;
+        static_state walks there in one pseudo-time step, halved where it fails, as the walk's
+        intermediate equilibria cost 8-17 iterations each (docs/rom.md, "the planner's static
+        solves")."""
         if self._solver is None:
             reduced = self._reduced()
             self._solver = self.sim.static_solver(

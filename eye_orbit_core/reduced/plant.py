@@ -151,7 +151,7 @@ class ReducedEye:
     def muscle_forces(self, state, activations=None):
         m = self.model
         out = {k: -self.section[k](state, m.w_a(k, activations=activations)) for k in self._meshed}
-        if activations is None:  # the held activations: what the node publishes, checked by envelope_warnings
+        if activations is None:  # the held activations: what the node publishes, checked by tension_warnings
             self._tensions = (_state_key(state), dict(m.activation),
                               {k: float(np.linalg.norm(out[k])) for k in self._meshed})
         if m.cables:
