@@ -4,7 +4,6 @@ A body's configuration is its centre displacement c and rotation R (body frame
 = reference frame at R = 1). Slaved nodes follow x = X_c + c + R (X - X_c).
 Velocities are the centre velocity and the body-frame angular velocity Omega.
 """
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,39 +16,33 @@ def hat(w):
 
 
 def exp_so3(phi):
-    """Rotation matrix of a rotation vector (Rodrigues). Scalar arithmetic: called per Newton
-    iteration and per body, where numpy's per-call overhead on 3-vectors is most of the cost."""
-    x, y, z = np.asarray(phi, dtype=float).reshape(3).tolist()
-    th2 = x * x + y * y + z * z
-    if th2 < 1e-16:
-        a, b = 1.0, 0.5
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    # I + a K + b K^2, with K^2 = phi phi^T - th^2 I
-    return np.array([[1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y],
-                     [b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x],
-                     [b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y)]])
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    phi = np.asarray(phi, dtype=float)
+    th = np.linalg.norm(phi)
+    K = hat(phi)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(th) / th * K + (1.0 - np.cos(th)) / th ** 2 * K @ K
 
 
 def log_so3(R):
     """Rotation vector of a rotation matrix (angle < pi)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
-    th = math.acos(min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) / 2.0)))
-    s = 0.5 if th < 1e-8 else th / (2.0 * math.sin(th))
-    return np.array([s * (r21 - r12), s * (r02 - r20), s * (r10 - r01)])
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(c)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-8:
+        return 0.5 * w
+    return th / (2.0 * np.sin(th)) * w
 
 
 def right_jacobian_inv(phi):
     """J_r^-1(phi): log(exp(phi) exp(d)) = phi + J_r^-1(phi) d + O(d^2)."""
-    x, y, z = np.asarray(phi, dtype=float).reshape(3).tolist()
-    th2 = x * x + y * y + z * z
-    th = math.sqrt(th2)
-    c = 1.0 / 12.0 + th2 / 720.0 if th < 1e-3 else 1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
-    # I + P / 2 + c P^2, P = hat(phi), P^2 = phi phi^T - th^2 I
-    return np.array([[1.0 - c * (y * y + z * z), c * x * y - 0.5 * z, c * x * z + 0.5 * y],
-                     [c * x * y + 0.5 * z, 1.0 - c * (x * x + z * z), c * y * z - 0.5 * x],
-                     [c * x * z - 0.5 * y, c * y * z + 0.5 * x, 1.0 - c * (x * x + y * y)]])
+    phi = np.asarray(phi, float)
+    th = float(np.linalg.norm(phi))
+    P = hat(phi)
+    c = 1.0 / 12.0 + th * th / 720.0 if th < 1e-3 else \
+        1.0 / th ** 2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
+    return np.eye(3) + 0.5 * P + c * (P @ P)
 
 
 def quaternion(R):

@@ -15,6 +15,7 @@ machine); the reduced model runs 100 ms of each at dt 1 ms.
 import numpy as np
 import pytest
 
+from eye_orbit_core.integrators import ConvergenceError
 from eye_orbit_core.runner import outputs_finite
 from eye_orbit_core.saccade import SLIDE_TAU, ActivationProfile, PulseStep, SaccadePlanner, main_sequence_duration
 from eye_orbit_core.simulation import Simulation
@@ -106,3 +107,16 @@ def test_commands_that_jump_every_step_run_on_the_reduced_model(low, high):
     yaws = run(sim, lambda t: draw(sim.muscles), 0.100)
     print(f"jumping commands [{low}, {high}]: yaw from {yaws.min():.2f} to {yaws.max():.2f} deg")
     assert np.ptp(yaws) > 1.0  # the commands did move the eye
+
+
+@pytest.mark.xfail(strict=True, raises=ConvergenceError,
+                   reason="known: the reduced model inverts a sampled element under these streams (docs/rom.md, "
+                          "'Status and limits'); strict, so that a fix shows")
+@pytest.mark.parametrize("seed", [2, 5])
+def test_clipped_fuzz_streams_the_reduced_model_still_fails_on(seed):
+    """The clipped fuzz stream of the test above with other seeds: of 8 seeds, 2 and 5 stop the
+    shipped reduced model at step 7 (the line search finds no finite residual after every step
+    cut). Seed 7 above runs, but only just: round-off-level changes of the code made it fail too."""
+    sim = Simulation("coarse", backend="rom", dt=1e-3)
+    draw = jumping_commands(seed, -0.5, 1.5)
+    run(sim, lambda t: draw(sim.muscles), 0.100)
