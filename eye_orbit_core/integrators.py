@@ -8,7 +8,7 @@ R_n exp(h Dq)) use the same update. Parameters follow Chung & Hulbert (1993)
 from the spectral radius at infinite frequency rho_inf: 1 gives the energy
 conserving trapezoidal rule, smaller values damp only the high frequencies.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -301,15 +301,24 @@ class GeneralizedAlpha:
 
         seed = base.copy()
 
-        def solve(dq):
+        def solve(dq, settings=self.settings):
             seed._dq = dq
-            return newton(self.problem, build(seed, None), evaluate, build, self.solver, self.settings,
+            return newton(self.problem, build(seed, None), evaluate, build, self.solver, settings,
                           tag=("dynamic", h))
-        try:
-            new, stats = solve(dq0)
-        except NonFiniteStart:
-            # the predictor (constant pseudo-acceleration) carried a fast-moving eye into an
-            # inverted element: start from the last positions instead (dq = 0), which are finite
-            new, stats = solve(np.zeros_like(dq0))
+        # rescues before the step is cut. The predictor (constant pseudo-acceleration) can carry
+        # a fast-moving eye into an inverted or nearly inverted element (a non-finite or huge
+        # residual): start from the last positions (dq = 0) instead. A kept tangent can converge
+        # too slowly for the iteration limit: then a fresh one every iteration, from either start.
+        starts = (dq0, np.zeros_like(dq0))
+        attempts = [(dq, self.settings) for dq in starts]
+        if self.settings.reuse_tangent:
+            attempts += [(dq, replace(self.settings, reuse_tangent=False)) for dq in starts]
+        for k, (dq, settings) in enumerate(attempts):
+            try:
+                new, stats = solve(dq, settings)
+                break
+            except ConvergenceError:
+                if k == len(attempts) - 1:
+                    raise
         del new._dq
         return new, stats

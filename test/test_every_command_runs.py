@@ -15,7 +15,6 @@ machine); the reduced model runs 100 ms of each at dt 1 ms.
 import numpy as np
 import pytest
 
-from eye_orbit_core.integrators import ConvergenceError
 from eye_orbit_core.runner import outputs_finite
 from eye_orbit_core.saccade import SLIDE_TAU, ActivationProfile, PulseStep, SaccadePlanner, main_sequence_duration
 from eye_orbit_core.simulation import Simulation
@@ -94,29 +93,31 @@ def jumping_commands(seed, low, high):
     return lambda muscles: dict(zip(muscles, np.clip(rng.uniform(low, high, len(muscles)), 0.0, 1.0)))
 
 
-@pytest.mark.parametrize("low, high", [(0.0, 1.0), (-0.5, 1.5)], ids=["uniform", "clipped-fuzz"])
-def test_commands_that_jump_every_step_run_on_the_reduced_model(low, high):
+@pytest.mark.parametrize("low, high, seed", [(0.0, 1.0, 7)] + [(-0.5, 1.5, k) for k in (2, 5, 7, 27, 31)],
+                         ids=["uniform-7"] + [f"clipped-fuzz-{k}" for k in (2, 5, 7, 27, 31)])
+def test_commands_that_jump_every_step_run_on_the_reduced_model(low, high, seed):
     """(c) every muscle jumps to a new random activation every step, 100 steps: the uniform
     stream in [0, 1] and the clipped output of fuzz inputs in [-0.5, 1.5] (a third of the values
     are 0 or 1). The eye swings at up to 160 deg/s under co-contraction, and the integrator's
     predictor (constant pseudo-acceleration) carried it into an inverted element: the uniform
     stream failed at step 18 (t = 18 ms) before Newton learnt to start from the last positions
-    instead (integrators.NonFiniteStart)."""
+    instead (integrators.NonFiniteStart). The clipped seeds 2, 5, 27 and 31 (of 32) stopped at
+    steps 7, 7, 37 and 8 until every failed start was tried again from the last positions, and
+    with a fresh tangent every iteration, before a step cut (integrators.GeneralizedAlpha._step)."""
     sim = Simulation("coarse", backend="rom", dt=1e-3)
-    draw = jumping_commands(7, low, high)
+    draw = jumping_commands(seed, low, high)
     yaws = run(sim, lambda t: draw(sim.muscles), 0.100)
-    print(f"jumping commands [{low}, {high}]: yaw from {yaws.min():.2f} to {yaws.max():.2f} deg")
+    print(f"jumping commands [{low}, {high}], seed {seed}: yaw from {yaws.min():.2f} to {yaws.max():.2f} deg")
     assert np.ptp(yaws) > 1.0  # the commands did move the eye
 
 
-@pytest.mark.xfail(strict=True, raises=ConvergenceError,
-                   reason="known: the reduced model inverts a sampled element under these streams (docs/rom.md, "
-                          "'Status and limits'); strict, so that a fix shows")
-@pytest.mark.parametrize("seed", [2, 5])
-def test_clipped_fuzz_streams_the_reduced_model_still_fails_on(seed):
-    """The clipped fuzz stream of the test above with other seeds: of 8 seeds, 2 and 5 stop the
-    shipped reduced model at step 7 (the line search finds no finite residual after every step
-    cut). Seed 7 above runs, but only just: round-off-level changes of the code made it fail too."""
-    sim = Simulation("coarse", backend="rom", dt=1e-3)
-    draw = jumping_commands(seed, -0.5, 1.5)
-    run(sim, lambda t: draw(sim.muscles), 0.100)
+def test_a_clipped_fuzz_stream_runs_on_the_fe_model(warm_rest_cache):
+    """The clipped fuzz stream of seed 5 on the FE eye (dt 1 ms), through step 4, where Newton
+    stopped: the predictor's state had a residual of 1e57 (a nearly inverted fat element; fat
+    elements reach J = 0.01-0.05 in this stream) and the kept tangent's linear convergence ran
+    out of iterations at every step cut. Six steps here; 100 ran once (docs/validation.md)."""
+    warm_rest_cache()
+    sim = Simulation("coarse", backend="fe", dt=1e-3)
+    draw = jumping_commands(5, -0.5, 1.5)
+    yaws = run(sim, lambda t: draw(sim.muscles), 0.006)
+    assert np.ptp(yaws) > 0.1, yaws  # the commands did move the eye

@@ -1,4 +1,6 @@
 """Newton's quadratic convergence, generalized-alpha accuracy and energy behaviour, step cutting."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -171,3 +173,27 @@ def test_static_solver_hopeless_raises():
     pb.add_traction(mesh.surface_sets["xmax"], [0.0, 1.0e3, 0.0])
     with pytest.raises(ConvergenceError):
         StaticSolver(pb, NewtonSettings(max_iterations=1), max_cuts=2).solve(pb.initial_state(), 1.0, steps=1)
+
+
+def test_a_kept_tangent_too_slow_for_the_iteration_limit_is_rescued_by_fresh_ones():
+    """Modified Newton with a kept tangent converges linearly; when that is too slow for the
+    iteration limit, the step is solved again with a fresh tangent every iteration before it is
+    cut (the FE eye needed it under commands that jump every step: docs/validation.md)."""
+    H, LIMIT = 0.004, 12
+    # reuse_ratio near 1: the kept tangent is reused as long as the residual falls at all
+    kept = NewtonSettings(max_iterations=LIMIT, reuse_tangent=True, reuse_ratio=0.999)
+    pb, s0 = vibrating_block()
+    unlimited = GeneralizedAlpha(pb, rho_inf=0.8, settings=replace(kept, max_iterations=100), max_cuts=0)
+    unlimited.advance(s0, H)
+    needed = unlimited.last_stats[0][1].iterations
+    assert needed > LIMIT, f"the kept tangent needs only {needed} iterations: nothing to rescue"
+    pb, s0 = vibrating_block()
+    ga = GeneralizedAlpha(pb, rho_inf=0.8, settings=kept)
+    s = ga.advance(s0, H)
+    assert len(ga.last_stats) == 1, f"the step was cut: {[h for h, _ in ga.last_stats]}"
+    st = ga.last_stats[0][1]
+    assert 1 < st.iterations <= LIMIT and st.factorizations == st.iterations, st  # fresh every iteration
+    pb2, s2 = vibrating_block()
+    ref = GeneralizedAlpha(pb2, rho_inf=0.8).advance(s2, H)
+    diff = np.abs(ref.u - s.u).max() / np.abs(ref.u).max()
+    assert diff < 1e-7, f"rescued step vs a generous Newton: rel diff {diff:.2e}"
