@@ -257,8 +257,8 @@ class GeneralizedAlpha:
         self.last_stats = []
 
     def advance(self, state, h):
-        """One step of size h; on Newton failure, the step is done as two half steps
-        (recursively, at most max_cuts levels). Returns the new state."""
+        """One step of size h; when Newton fails from every start (_step), the step is done as
+        two half steps (recursively, at most max_cuts levels). Returns the new state."""
         self.last_stats = []
         # overflowing trial states (an inverted element) are rejected by the line search: no warnings
         with one_blas_thread(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):

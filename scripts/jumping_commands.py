@@ -58,7 +58,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="coarse")
     ap.add_argument("--backend", default="rom", choices=["rom", "fe"])
-    ap.add_argument("--seeds", type=int, default=32, help="seeds 0 .. N-1")
+    ap.add_argument("--seeds", default="32", help="N (seeds 0 .. N-1), or a list of seeds: 2,5 (one: 7,)")
     ap.add_argument("--low", type=float, default=-0.5)
     ap.add_argument("--high", type=float, default=1.5)
     ap.add_argument("--steps", type=int, default=100)
@@ -67,12 +67,17 @@ def main():
     ap.add_argument("--scheduler", default=None, help=f"Dask scheduler address (or ${tasks.SCHEDULER_ENV})")
     ap.add_argument("--workers", type=int, default=None, help="local cluster size (default: the cores)")
     args = ap.parse_args()
-    if args.seeds < 1 or args.steps < 1 or not args.dt > 0 or not args.low < args.high:
-        ap.error("--seeds and --steps must be >= 1, --dt > 0 and --low < --high")
+    try:
+        seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--seeds must be a count or a comma-separated list of integers, got {args.seeds!r}")
+    seeds = list(range(seeds[0])) if "," not in args.seeds else seeds
+    if not seeds or min(seeds) < 0 or args.steps < 1 or not args.dt > 0 or not args.low < args.high:
+        ap.error("--seeds must name at least one seed >= 0, --steps >= 1, --dt > 0 and --low < --high")
     cases = {f"{args.model}-{args.backend}-{args.low:g}-{args.high:g}-{args.dt:g}-{args.steps}-seed{s}":
              dict(model=args.model, backend=args.backend, seed=s, low=args.low, high=args.high, steps=args.steps,
-                  dt=args.dt) for s in range(args.seeds)}
-    bar = progress.bar(f"{args.seeds} streams on {args.model} ({args.backend})", len(cases))
+                  dt=args.dt) for s in seeds}
+    bar = progress.bar(f"{len(cases)} streams on {args.model} ({args.backend})", len(cases))
     try:
         res = tasks.run_cases(run_stream, cases, Path(args.out), scheduler=args.scheduler, workers=args.workers,
                               progress=bar)
