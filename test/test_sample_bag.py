@@ -80,9 +80,9 @@ def test_seed_sample_is_the_papers_ramp(tmp_path):
 
 @pytest.mark.slow
 def test_seed_sample_replays_within_the_replay_tolerance_on_any_machine():
-    """174 steps (recorded 2026-12-20 on an AMD EPYC, where it replays at 0 rad). Its former
+    """173 steps (recorded 2026-12-23 on an AMD EPYC, where it replays at 0 rad). An earlier
     recording replayed on an Intel Xeon at 1.5e-13 rad (largest at t = 0.127 s, rms 5.6e-14);
     `eye-orbit replay`'s tolerance, 1e-9 rad, is four orders above that."""
     r = replay(BAG.parent / "saccade_paper_ramp_seed_coarse.mcap", log=lambda s: None)
-    assert r["samples"] == 175 and r["commands_applied"] > 0, r
+    assert r["samples"] == 174 and r["commands_applied"] > 0, r
     assert r["tolerance_rad"] == 1e-9 and r["passed"], r
