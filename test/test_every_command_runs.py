@@ -113,9 +113,10 @@ def test_commands_that_jump_every_step_run_on_the_reduced_model(low, high, seed)
 
 def test_a_clipped_fuzz_stream_runs_on_the_fe_model(warm_rest_cache):
     """The clipped fuzz stream of seed 5 on the FE eye (dt 1 ms), through step 4, where Newton
-    stopped: the predictor's state had a residual of 1e57 (a nearly inverted fat element; fat
-    elements reach J = 0.01-0.05 in this stream) and the kept tangent's linear convergence ran
-    out of iterations at every step cut. Six steps here; 100 ran once (docs/validation.md)."""
+    stopped: the predictor's state had a residual of 1e57 (a nearly inverted element of the
+    globe's contact layer, whose least J falls to 0.008 in this stream) and the kept tangent's
+    linear convergence ran out of iterations at every step cut. Six steps here; 100 ran
+    (docs/validation.md)."""
     warm_rest_cache()
     sim = Simulation("coarse", backend="fe", dt=1e-3)
     draw = jumping_commands(5, -0.5, 1.5)
