@@ -5,8 +5,8 @@ Each seed is one stream: every muscle an independent activation every step, draw
 the clipped output of fuzzed messages: a third of the values at 0 or 1). The seeds run as Dask
 tasks (a local cluster, or --scheduler ADDRESS), each stored in --out as it finishes, so a killed
 sweep resumes. It prints, per seed, where it stopped (if it did), the largest Newton iteration
-count and step cuts of a step, the smallest element volume ratio J of the lifted field (the fat's
-contact layer around the globe nears inversion in these streams) and the wall time.
+count and step cuts of a step, the smallest element volume ratio J of the lifted field (the globe's
+contact layer nears inversion in these streams) and the wall time.
 docs/validation.md ("Commands that jump every step") has the figures.
 
     PYTHONPATH=. .venv/bin/python scripts/jumping_commands.py --backend rom --seeds 32 --out /tmp/jump
@@ -26,8 +26,8 @@ def run_stream(model, backend, seed, low, high, steps, dt):
     from eye_orbit_core.simulation import Simulation
     sim = Simulation(model, backend=backend, dt=dt)
     pb = sim.model.problem
-    asm = pb.assembler
-    carried = [np.flatnonzero(pb.node_body == i) for i in range(len(pb.bodies))]
+    mesh = pb.mesh
+    V0 = mesh.volumes()
     rng = np.random.default_rng(seed)
     out = {"failed_at": None, "error": None, "max_iterations": 0, "max_substeps": 0, "min_J": np.inf}
     yaws, t0 = [], time.perf_counter()
@@ -41,12 +41,8 @@ def run_stream(model, backend, seed, low, high, steps, dt):
         stats = sim.integrator.last_stats
         out["max_iterations"] = max(out["max_iterations"], max(s.iterations for _, s in stats))
         out["max_substeps"] = max(out["max_substeps"], len(stats))
-        full = sim.full_state()
-        u = full.u.copy()
-        for c, b in zip(carried, full.bodies):
-            u[c] = b.c + pb.offsets[c] @ (b.R - np.eye(3)).T
-        F = np.eye(3) + np.einsum("eai,eaj->eij", u[asm.tets], asm.dN)
-        out["min_J"] = min(out["min_J"], float(np.linalg.det(F).min()))
+        u = pb.node_fields(sim.full_state(), dynamic=False)[0]  # the bodies' nodes placed too
+        out["min_J"] = min(out["min_J"], float((mesh.volumes(mesh.nodes + u) / V0).min()))
         yaws.append(float(np.degrees(sim.outputs()["fick"][0])))
     out["yaw_range_deg"] = [min(yaws), max(yaws)] if yaws else None
     out["wall_s"] = time.perf_counter() - t0
@@ -71,7 +67,8 @@ def main():
         seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
     except ValueError:
         ap.error(f"--seeds must be a count or a comma-separated list of integers, got {args.seeds!r}")
-    seeds = list(range(seeds[0])) if "," not in args.seeds else seeds
+    if "," not in args.seeds and seeds:
+        seeds = list(range(seeds[0]))
     if not seeds or min(seeds) < 0 or args.steps < 1 or not args.dt > 0 or not args.low < args.high:
         ap.error("--seeds must name at least one seed >= 0, --steps >= 1, --dt > 0 and --low < --high")
     cases = {f"{args.model}-{args.backend}-{args.low:g}-{args.high:g}-{args.dt:g}-{args.steps}-seed{s}":
