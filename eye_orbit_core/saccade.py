@@ -172,6 +172,12 @@ SLIDE_TAU = 0.040
 # within 0.13 deg with pulses of 109-132 ms, twice a human's (the plant is slow, issue 15), and
 # 30 deg ones still fall 5.4-5.6 deg short (docs/validation.md)
 PROBE_SPAN = 4.0
+# after a pulse ending at x (signed error along the movement) with speed v, the eye lands near
+# x + COAST_S v: the slide to the step and the tissues carry it on. Measured on the reduced
+# coarse eye, 10 deg to the right from rest: 19-23 ms for pulses of 8-45 ms; 20 deg left 30 ms.
+# It aims a search's first two trials only (the later ones are secants on the landings), so it
+# only needs to be of the right order
+COAST_S = 0.022
 STOP_FRACTION = THRESHOLD  # the eye has stopped below this fraction of its peak speed, as movements.py measures
 
 
@@ -196,6 +202,13 @@ def _secant_in_bracket(trials, lo, e_lo, hi):
     if n is None:
         n = lo + (hi - lo) * (-e_lo) / (trials[hi] - e_lo)
     return min(max(int(round(n)), lo + 1), hi - 1)
+
+
+def _coast_end(coasting, lo, hi):
+    """The pulse end n in the open bracket (lo, hi) whose coasting landing (_search_pulse) is
+    nearest the target."""
+    n = np.arange(lo + 1, hi)
+    return int(n[np.argmin(np.abs(coasting[n]))])
 
 
 def _secant_root(errors):
@@ -400,26 +413,32 @@ class SaccadePlanner:
         step n and runs make(pulse ending at step n)'s slide-step until the eye stops: its
         speed(g, g_prev) falls below STOP_FRACTION of the probe's peak (the saccade's offset,
         as movements.py measures it), at most `settle` s. The pulse is simulated once, not per
-        trial. Returns (n_max, land, {"steps": time steps run so far}); land leaves the
-        simulation where the eye stopped."""
+        trial. Returns (n_max, land, runs): runs["steps"] counts the time steps run so far,
+        runs["path"] holds gaze() at each snapshot, runs["passed"] whether the probe passed the
+        target; land leaves the simulation where the eye stopped."""
         sim, dt = self.sim, self.sim.dt
         probe = make(10.0)  # a pulse that does not end
         snaps, runs = {}, {}
         n_max = int(np.ceil((t0 + t_max) / dt))
         peak_speed, g_prev = 0.0, gaze()
+        path = [g_prev]
+        runs["passed"] = False
         for k in range(n_max):
             snaps[k] = sim.snapshot()
             sim.set_activations(probe(sim.t))
             sim.step()
             self._solved()
             g = gaze()
+            path.append(g)
             peak_speed = max(peak_speed, speed(g, g_prev))
             g_prev = g
             if passed(g):  # the pulse alone carries the eye past the target
                 n_max = k + 1
+                runs["passed"] = True
                 break
         snaps[n_max] = sim.snapshot()
         runs["steps"] = n_max
+        runs["path"] = path  # the probe's gaze at every snapshot
 
         def land(n):
             prof = make(n * dt - t0)
@@ -458,7 +477,11 @@ class SaccadePlanner:
         start `held` (_start_held; None: rest): one probe run holds the pulse and keeps the state at
         every step; each candidate duration restarts from its snapshot and runs the slide-step
         until the eye stops (at most `settle` s); the landing error (gaze there minus target) is
-        zeroed by a safeguarded secant on the step grid (_secant_in_bracket). The pulse is
+        zeroed on the step grid inside a bracket, each trial aimed by the probe itself: the
+        pulse end where the eye, coasting on for COAST_S, would land on the target, then a
+        Newton step with that coasting landing's slope, then the secant through the two
+        landings nearest the target. The secant alone took three landings for 10-20 deg
+        saccades, the first of them the probe's end; aimed so, they take one or two. The pulse is
         simulated once, not per trial (_pulse_runs). Where even the shortest pulse lands past
         the target, the burst is too strong for the saccade: its height is searched at that
         pulse length (_search_burst). Returns (pulse_s, burst fraction, report)."""
@@ -491,28 +514,37 @@ class SaccadePlanner:
                     trials[n] = landing(n)
                 return trials[n]
 
-            hi = n_max
-            if trial(hi) < 0:
-                best = hi  # even the longest pulse falls short: say so, use it
-            else:
-                # a safeguarded secant on the step grid, bracket [lo, hi] with e(lo) < 0 <= e(hi);
-                # e(n0) is not simulated: a pulse of one step leaves the eye about where it was
-                lo, e_lo = n0, -np.radians(amplitude_deg)
-                n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1) if hi - lo > 1 else hi
-                while hi - lo > 1 and len(trials) < self.max_trials:
+            x = sign * (np.asarray(runs["path"]) - target)  # the probe's error at each pulse end
+            coasting = x + COAST_S * np.diff(x, prepend=x[0]) / dt  # and where the eye would land from there
+            lo, hi = n0, n_max
+            if runs["passed"] or trial(hi) >= 0:
+                # bracket (lo, hi): e(lo) < 0 (a one-step pulse leaves the eye about where it
+                # was, not simulated), e(hi) > 0 (where the probe passed the target, the eye
+                # lands further on: not simulated either). The first trial is the pulse end
+                # whose coasting landing is on the target, the second a Newton step with the
+                # coasting landing's slope there, then the secant through the two landings
+                # nearest the target (the landing is close to linear in the pulse length)
+                n = _coast_end(coasting, lo, hi) if hi - lo > 1 else hi
+                while len(trials) < self.max_trials:
                     e = trial(n)
                     if abs(e) <= tol:
                         break
                     if e < 0:
-                        lo, e_lo = n, e
+                        lo = n
                     else:
                         hi = n
-                    n = _secant_in_bracket(trials, lo, e_lo, hi)
-                    if n in trials:  # the interpolation repeats itself: halve instead
-                        n = (lo + hi) // 2
-                        if n in trials:
-                            break
-                best = min(trials, key=lambda k: abs(trials[k]))
+                    if hi - lo <= 1 or n == hi == n_max:
+                        break
+                    root = _secant_root(trials)
+                    if root is None:
+                        k = np.clip([n - 1, n + 1], 0, len(x) - 1)
+                        slope = (coasting[k[1]] - coasting[k[0]]) / (k[1] - k[0])
+                        root = n - e / slope if slope > 0 else 0.5 * (lo + hi)
+                    n = min(max(int(round(root)), lo + 1), hi - 1)
+                if hi not in trials and (not trials or min(map(abs, trials.values())) > tol) \
+                        and len(trials) < self.max_trials:
+                    trial(hi)  # the bracket closed on its untried end: that landing too
+            best = min(trials, key=lambda k: abs(trials[k]))
             burst, landed, bursts = 1.0, trials[best], {}
             if landed > tol and best == n0 + 1 and len(trials) < self.max_trials:
                 bursts, _ = self._search_burst(make, best, t0, held, error, landed, np.radians(amplitude_deg), tol,
@@ -521,7 +553,7 @@ class SaccadePlanner:
                 landed = bursts[burst]
         finally:  # also when a trial fails: the simulation is back at rest, holding its activations
             sim.reset()
-        report = {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in sorted(trials.items())],
+        report = {"trials": [(k * dt - t0, float(np.degrees(e))) for k, e in trials.items()],  # as tried
                   "converged": bool(abs(landed) <= tol), "landing_error_deg": float(np.degrees(landed)),
                   "steps": runs["steps"]}
         if bursts:

@@ -102,6 +102,24 @@ def test_a_return_saccade_is_searched_from_its_held_start(rom_sim):
     assert abs(stop) <= 0.5, stop
 
 
+def test_the_probe_aims_the_landing_search(rom_sim):
+    """10 deg to the right from rest: the first trial is the pulse end where the probe, coasting
+    on for COAST_S, lands on the target, not the probe's own (longest) end; the search lands
+    within its tolerance in at most two landings (the secant from the probe's end took three),
+    and the plan, replayed from rest, stops there."""
+    sim = rom_sim
+    sim.reset()
+    planner = SaccadePlanner(sim)
+    prof = planner.plan(10.0, "right", t0=0.005)
+    search = prof.info["search"]
+    first_error = search["trials"][0][1]
+    assert abs(first_error) < 1.0, search  # the probe's end (45 ms) lands 2.8 deg past
+    assert search["converged"] and len(search["trials"]) <= 2, search
+    sim.reset()
+    stop, _ = _stop(sim, prof, 0)
+    assert -stop - 10.0 == pytest.approx(search["landing_error_deg"], abs=0.05)
+
+
 def test_reduced_static_solves_with_the_cheap_tangent_reach_the_exact_ones_equilibrium(rom_sim):
     """The planner's static solves on the reduced model use the stepper's tangent (without the
     groups' volume Hessians) and fall back to the exact one where Newton fails: both reach the

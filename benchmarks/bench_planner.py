@@ -1,0 +1,113 @@
+"""Saccade plans on the reduced model: CPU per plan, and what the landing search did.
+
+For each saccade of a set (4 directions, 2-20 deg, from rest and from held positions, and one
+30 deg that the recti cannot land), a fresh SaccadePlanner on one Simulation(backend="rom")
+plans it `--repeats` times; printed: the least CPU time (time.process_time; numba and BLAS one
+thread), static solves, time steps of the search, landing trials (pulse ms: landing error deg,
+in the order tried), burst trials, and where the search lands. The FE model plans one saccade
+side by side (`--fe`, minutes), as the reference whose cost the reduced model replaces.
+
+Run: .venv/bin/python benchmarks/bench_planner.py [--repeats 2] [--fe] [--saccades 10:right,5:left:0]
+"""
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from support.machine import machine  # noqa: E402
+
+# amplitude deg, direction, start deg (along the direction's axis: +left / +down)
+SACCADES = [(10, "right", 0), (10, "left", 0), (10, "down", 0), (15, "up", 0), (15, "down", 0),
+            (20, "left", 0), (20, "right", 0), (10, "right", -10), (10, "left", 10),
+            (5, "left", 0), (5, "right", 0), (2, "left", 0), (30, "left", 0)]
+
+
+def parse_saccades(text):
+    """AMPLITUDE:DIRECTION[:START],... -> [(amplitude, direction, start)]."""
+    out = []
+    for item in text.split(","):
+        parts = item.split(":")
+        if len(parts) not in (2, 3):
+            raise argparse.ArgumentTypeError(f"{item!r} is not AMPLITUDE:DIRECTION[:START]")
+        try:
+            amplitude, start = float(parts[0]), float(parts[2]) if len(parts) == 3 else 0.0
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} has a non-numeric amplitude or start") from None
+        if not amplitude > 0:
+            raise argparse.ArgumentTypeError(f"{item!r}: the amplitude must be > 0 deg")
+        if parts[1] not in ("left", "right", "up", "down"):
+            raise argparse.ArgumentTypeError(f"{item!r}: direction {parts[1]!r} is not left, right, up or down")
+        out.append((amplitude, parts[1], start))
+    return out
+
+
+def plan_once(sim, amplitude, direction, start, progress=None):
+    from eye_orbit_core.saccade import SaccadePlanner
+    planner = SaccadePlanner(sim, progress=progress)
+    t0 = time.process_time()
+    prof = planner.plan(amplitude, direction, start_deg=start)
+    return time.process_time() - t0, planner, prof
+
+
+def row(label, cpu, planner, prof):
+    s = prof.info["search"]
+    trials = ", ".join(f"{p * 1e3:.0f}: {e:+.2f}" for p, e in s["trials"])
+    bursts = ", ".join(f"{b:.2f}: {e:+.2f}" for b, e in s.get("burst_trials", []))
+    print(f"  {label:<22} {cpu:6.2f} s  {planner.static_solves:2d} statics  {s['steps']:4d} steps  "
+          f"lands {s['landing_error_deg']:+.2f} deg{'' if s['converged'] else ' (not converged)'}  "
+          f"trials [{trials}]" + (f"  bursts [{bursts}]" if bursts else ""), flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="coarse")
+    ap.add_argument("--rom", default=None, help="ROM file (default: the shipped one for the model)")
+    ap.add_argument("--repeats", type=int, default=2, help="plans per saccade; the least CPU is printed")
+    ap.add_argument("--saccades", type=parse_saccades, default=SACCADES,
+                    help="AMPLITUDE:DIRECTION[:START],... (default: the set in the docstring)")
+    ap.add_argument("--fe", action="store_true", help="also plan the first saccade on the FE model (minutes)")
+    args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
+    from threadpoolctl import threadpool_limits
+
+    from eye_orbit_core.simulation import Simulation
+    print("\n".join(machine()))
+    print(f"load average at start: {os.getloadavg()[0]:.2f}")
+    with threadpool_limits(limits=1):
+        t0 = time.process_time()
+        sim = Simulation(args.model, backend="rom", rom=args.rom)
+        plan_once(sim, 10.0, "right", 0.0)  # loads the compiled kernels
+        print(f"reduced model {args.model}: set-up and a first plan {time.process_time() - t0:.1f} s CPU")
+        print(f"  {'saccade (deg, from)':<22} {'CPU':>8}")
+        total = []
+        for amplitude, direction, start in args.saccades:
+            try:
+                runs = [plan_once(sim, amplitude, direction, start) for _ in range(args.repeats)]
+            except ValueError as exc:  # saccade.OutOfRange: a target the recti cannot hold
+                print(f"  {amplitude:g} {direction} from {start:g}: not planned: {exc}", flush=True)
+                continue
+            cpu = min(r[0] for r in runs)
+            total.append(cpu)
+            row(f"{amplitude:g} {direction} from {start:g}", cpu, *runs[0][1:])
+        print(f"  sum of the least CPU per plan: {sum(total):.2f} s over {len(total)} plans; "
+              f"{sum(c < 1.0 for c in total)} of them under 1 s")
+        if args.fe:
+            amplitude, direction, start = args.saccades[0]
+            print(f"  FE model {args.model}: building it and planning {amplitude:g} {direction} (minutes)", flush=True)
+            fe = Simulation(args.model)
+            wall = [time.monotonic()]
+
+            def progress(k):  # a line every 10 s: an FE plan takes minutes
+                if time.monotonic() - wall[0] > 10.0:
+                    wall[0] = time.monotonic()
+                    print(f"    FE plan: {k} solves (statics and time steps) so far", flush=True)
+
+            row(f"FE: {amplitude:g} {direction} from {start:g}", *plan_once(fe, amplitude, direction, start, progress))
+
+
+if __name__ == "__main__":
+    main()
