@@ -211,6 +211,16 @@ def _coast_end(coasting, lo, hi):
     return int(n[np.argmin(np.abs(coasting[n]))])
 
 
+def _secant_value(errors, x):
+    """The value at x of the secant through the two points of {x: error} whose errors are
+    nearest zero, or None while there are not two."""
+    near = sorted(errors, key=lambda k: abs(errors[k]))[:2]
+    if len(near) < 2 or near[0] == near[1]:
+        return None
+    (x1, e1), (x2, e2) = ((k, errors[k]) for k in near)
+    return e1 + (x - x1) * (e2 - e1) / (x2 - x1)
+
+
 def _secant_root(errors):
     """Root of the secant through the two points of {x: error} whose errors are nearest zero,
     or None while there are not two distinct ones."""
@@ -484,7 +494,10 @@ class SaccadePlanner:
         saccades, the first of them the probe's end; aimed so, they take one or two. The pulse is
         simulated once, not per trial (_pulse_runs). Where even the shortest pulse lands past
         the target, the burst is too strong for the saccade: its height is searched at that
-        pulse length (_search_burst). Returns (pulse_s, burst fraction, report)."""
+        pulse length (_search_burst). When two pulses longer than that overshoot, the secant
+        through their landings estimates the shortest pulse's (report's
+        "shortest_pulse_estimate_deg"), which only aims the burst search: that landing is not
+        simulated. Returns (pulse_s, burst fraction, report)."""
         sim = self.sim
         axis = 0 if direction in ("left", "right") else 1
         sign = 1.0 if direction in ("left", "down") else -1.0
@@ -514,6 +527,7 @@ class SaccadePlanner:
                     trials[n] = landing(n)
                 return trials[n]
 
+            estimate = None  # the shortest pulse's landing, from the secant, where it is not simulated
             x = sign * (np.asarray(runs["path"]) - target)  # the probe's error at each pulse end
             coasting = x + COAST_S * np.diff(x, prepend=x[0]) / dt  # and where the eye would land from there
             lo, hi = n0, n_max
@@ -541,14 +555,27 @@ class SaccadePlanner:
                         slope = (coasting[k[1]] - coasting[k[0]]) / (k[1] - k[0])
                         root = n - e / slope if slope > 0 else 0.5 * (lo + hi)
                     n = min(max(int(round(root)), lo + 1), hi - 1)
+                    if n == n0 + 1 and len(trials) >= 2 and min(trials.values()) > 0:
+                        # the next trial would be the shortest pulse, and the secant through
+                        # two overshooting landings says it overshoots too (the landing is
+                        # close to linear in the pulse length): its burst is searched below,
+                        # from that estimate, without landing the full burst first
+                        estimate = _secant_value(trials, n)
+                        if estimate is not None and estimate > 2 * tol:
+                            break
+                        estimate = None
                 if hi not in trials and (not trials or min(map(abs, trials.values())) > tol) \
                         and len(trials) < self.max_trials:
                     trial(hi)  # the bracket closed on its untried end: that landing too
             best = min(trials, key=lambda k: abs(trials[k]))
             burst, landed, bursts = 1.0, trials[best], {}
+            if estimate is not None:
+                best, landed = n0 + 1, estimate
             if landed > tol and best == n0 + 1 and len(trials) < self.max_trials:
                 bursts, _ = self._search_burst(make, best, t0, held, error, landed, np.radians(amplitude_deg), tol,
                                                self.max_trials - len(trials), runs)
+                if estimate is not None:
+                    del bursts[1.0]  # not landed: the estimate
                 burst = min(bursts, key=lambda b: abs(bursts[b]))
                 landed = bursts[burst]
         finally:  # also when a trial fails: the simulation is back at rest, holding its activations
@@ -558,18 +585,21 @@ class SaccadePlanner:
                   "steps": runs["steps"]}
         if bursts:
             report["burst_trials"] = [(b, float(np.degrees(e))) for b, e in bursts.items()]
+        if estimate is not None:
+            report["shortest_pulse_estimate_deg"] = float(np.degrees(estimate))
         return best * dt - t0, burst, report
 
     def _search_burst(self, make, n, t0, held, error, e_full, amplitude, tol, budget, runs, measure=None):
         """Burst heights (fractions of the law's burst above the step) tried at the pulse ending
         at step n: ({fraction: landing error}, the full burst's `e_full` included, {fraction:
-        measure()} where the eye stopped, for what else a caller reads there): a secant on
-        the fraction (_secant_root), the first by the landed amplitude taken proportional to
-        it, at most `budget` runs. Each run starts at the held start and stops where the eye
-        stops, below STOP_FRACTION of its own peak speed after the pulse (at most `settle` s
-        after it). Small saccades need this: a burst that saturates with the amplitude is
-        too strong for them, and after even the shortest pulse the slide back to the step
-        (slide_tau) carries the eye past a near target."""
+        measure()} where the eye stopped, for what else a caller reads there; `e_full` may be
+        an estimate): a secant on the fraction (_secant_root), the first by the landed
+        amplitude taken proportional to it, none below no burst at all (fraction 0), at most
+        `budget` runs. Each run starts at the held start and stops where the eye stops, below
+        STOP_FRACTION of its own peak speed after the pulse (at most `settle` s after it).
+        Small saccades need this: a burst that saturates with the amplitude is too strong for
+        them, and after even the shortest pulse the slide back to the step (slide_tau) carries
+        the eye past a near target."""
         sim, dt = self.sim, self.sim.dt
         bursts, measured = {1.0: e_full}, {}
 
@@ -597,7 +627,9 @@ class SaccadePlanner:
             if abs(bursts[b]) <= tol:
                 break
             b_next = _secant_root(bursts)
-            b_next = 0.5 * b if b_next is None else min(max(b_next, 0.05 * b), 1.0)
+            # no burst at all is the floor: where the secant goes below it, the step alone
+            # is tried once, and if even that lands past the target nothing lower will land
+            b_next = 0.5 * b if b_next is None else min(max(b_next, 0.0), 1.0)
             if b_next in bursts:
                 break
             b = b_next

@@ -3,7 +3,7 @@ requested gaze in static equilibrium (a few static FE solves)."""
 import numpy as np
 import pytest
 
-from eye_orbit_core.saccade import SaccadePlanner
+from eye_orbit_core.saccade import ActivationProfile, SaccadePlanner
 from eye_orbit_core.simulation import Simulation
 
 
@@ -162,13 +162,16 @@ def test_a_small_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst(rom_
     """5 deg to the left from rest: even the shortest pulse with the law's burst lands about
     1.4 deg past the target (the slide back to the step carries the eye on), so the search
     lowers the burst at that pulse length; the plan lands within the search's tolerance, and
-    replayed from rest it stops there."""
+    replayed from rest it stops there. The shortest pulse's full burst is not landed in the
+    search: the secant through two longer pulses' landings estimates it; replayed here, it lands
+    near the estimate."""
     sim = rom_sim
     planner = SaccadePlanner(sim)
     prof = planner.plan(5.0, "left", t0=0.005)
     search = prof.info["search"]
-    full = dict(search["burst_trials"])[1.0]
-    assert full > 0.5, search  # the full burst overshoots
+    assert all(e > 0.5 for _, e in search["trials"]), search  # the law's burst overshoots
+    full = search["shortest_pulse_estimate_deg"]
+    assert full > 0.5 and 1.0 not in dict(search["burst_trials"]), search
     assert search["converged"] and abs(search["landing_error_deg"]) <= planner.landing_tolerance_deg, search
     burst = prof.info["burst_fraction"]
     assert 0.0 < burst < 1.0
@@ -178,3 +181,24 @@ def test_a_small_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst(rom_
     sim.reset()
     stop, _ = _stop(sim, prof, 0)
     assert stop - 5.0 == pytest.approx(search["landing_error_deg"], abs=0.05)
+    d = prof.to_dict()  # the same pulse with the law's full burst
+    d["segments"]["LR"]["pulse"] = law
+    sim.reset()
+    stop, _ = _stop(sim, ActivationProfile.from_dict(d), 0)
+    assert stop - 5.0 == pytest.approx(full, abs=0.1)
+
+
+def test_a_burst_search_stops_at_no_burst(rom_sim):
+    """2 deg to the left from rest: even with no burst above the step the eye lands past the
+    target (the antagonist's pause and the slide carry it on), so the burst search tries no
+    burst once and stops there; before it halved the burst toward zero in runs that all landed
+    the same (0.026, 0.0013, 6e-5 of the law's burst, each about 0.3 deg long)."""
+    sim = rom_sim
+    planner = SaccadePlanner(sim)
+    prof = planner.plan(2.0, "left", t0=0.005)
+    search = prof.info["search"]
+    bursts = dict(search["burst_trials"])
+    assert 0.0 in bursts and all(b == 0.0 or b > 0.1 for b in bursts), search
+    assert bursts[0.0] > planner.landing_tolerance_deg, search  # no burst still lands past
+    assert prof.info["burst_fraction"] == 0.0 and search["landing_error_deg"] == pytest.approx(bursts[0.0])
+    assert len(bursts) <= 3, search  # the law's burst, one secant, the floor
