@@ -29,7 +29,8 @@ search: the pulse is not straight on the model (in a downward pulse the IR burst
   silenced, which pulls the eye nasally; the obliques pull it back partly: a vertical 15 deg
   saccade landed 0.93 deg nasally on the FE, docs/obliques.md), so two things are
   searched on the model, in polar form about the start: the pulse duration for the landing's
-  component along the movement (the 1-D planner's probe run and secant, saccade.py), and the
+  component along the movement (the 1-D planner's probe run and secant, saccade.py; the second
+  landing aimed by how far the eye coasted on after the probe's end), and the
   pulse's aim, a turn of its increments across the movement by the rest Jacobian, for the
   landing's direction. At most `max_trials` landings; the static step is not changed (it holds
   the target, where the eye ends).
@@ -40,8 +41,8 @@ from .equilibrium import ramp
 from .gaze import fick_angles
 from .integrators import ConvergenceError, NewtonSettings
 from .listing import torsion
-from .saccade import (PROBE_SPAN, ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _secant_in_bracket,
-                      _secant_root, direction_vector, main_sequence_duration)
+from .saccade import (COAST_S, PROBE_SPAN, ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, _coast_end,
+                      _secant_in_bracket, _secant_root, direction_vector, main_sequence_duration)
 
 __all__ = ["PAIRS", "ListingPlanner"]
 
@@ -293,7 +294,9 @@ class ListingPlanner(SaccadePlanner):
         """Pulse duration and aim with the smallest 2-D landing error, the landing error taken
         in polar form about the start: its component along the movement (the amplitude) is
         zeroed by the pulse duration as SaccadePlanner._search_pulse does in 1-D (the same probe
-        run and landings, _pulse_runs, and the same secant, saccade._secant_in_bracket), its
+        run and landings, _pulse_runs, and the same secant, saccade._secant_in_bracket; the first
+        landing is the probe's end, the second the pulse end where the eye, coasting on as far
+        as it did after the probe's end, would land on the target), its
         direction error by turning the pulse (make's aim): a secant on the aims tried, the first
         turn by the direction error itself (what the rest Jacobian predicts). The direction error
         is the cross component scaled to the target's distance, cross x A / (A + along): a pulse
@@ -352,8 +355,16 @@ class ListingPlanner(SaccadePlanner):
             trial(hi)
             if along[hi] >= 0:
                 lo, e_lo = n0, -amplitude
+                # how far the eye coasts on after the pulse, measured on the model at the
+                # probe's end: the landing along the movement after a pulse ending at error x
+                # with speed v is near x + coast v (saccade.COAST_S, 22 ms on the four-recti eye)
+                x = (np.asarray(runs["path"]) - target) @ u
+                v = np.diff(x, prepend=x[0]) / dt
+                coast = (along[hi] - x[hi]) / v[hi] if v[hi] > 0 else COAST_S
                 turned()  # the direction error hardly depends on the pulse's length: turn at once
-                n = min(max(int(round((t0 + guess) / dt)), lo + 1), hi - 1, n_max) if hi - lo > 1 else hi
+                x = (np.asarray(probes[-1]["path"]) - target) @ u  # the turned pulse's probe
+                top = min(hi, n_max + 1)  # that probe may have passed the target sooner
+                n = _coast_end(x + coast * np.diff(x, prepend=x[0]) / dt, lo, top) if top - lo > 1 else min(hi, n_max)
                 while hi - lo > 1 and len(trials) < self.max_trials:
                     e = trial(n)
                     if np.linalg.norm(e) <= tol:

@@ -303,6 +303,24 @@ def test_a_small_3d_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst()
     assert search["converged"] and np.hypot(*search["landing_error_deg"]) <= p.landing_tolerance_deg, search
 
 
+@pytest.mark.slow
+def test_the_second_landing_is_aimed_by_the_coast_measured_at_the_probes_end():
+    """(14, 14) deg on the shipped six-muscle reduced model: the probe's end lands past the
+    target; how far the eye coasts on after it, measured there, aims the second landing (the
+    main-sequence rule's 39 ms pulse, the former second landing, left the search creeping up
+    the pulse one step a landing after the aim turned, 0.48 deg off after six landings). The
+    search now lands within its 0.25 deg in fewer than six landings."""
+    from eye_orbit_core.simulation import Simulation
+    p = ListingPlanner(Simulation("coarse6", "calibrated", backend="rom"))
+    prof = p.plan_shift((0.0, 0.0), (14.0, 14.0))
+    search = prof.info["search"]
+    u = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    first, second = search["trials"][:2]
+    assert first[0] > second[0] and float(np.dot(first[1:3], u)) > 1.0, search  # the probe's end: long, past
+    assert search["converged"] and len(search["trials"]) < p.max_trials, search
+    assert np.hypot(*search["landing_error_deg"]) <= p.landing_tolerance_deg
+
+
 @pytest.mark.ros
 def test_the_generator_plans_the_drive_for_a_node_with_activation_dynamics(generator6):
     """activation_dynamics true: the planning simulation filters the commands as the node does."""
