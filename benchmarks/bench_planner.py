@@ -6,8 +6,12 @@ plans it `--repeats` times; printed: the least CPU time (time.process_time; numb
 thread), static solves, time steps of the search, landing trials (pulse ms: landing error deg,
 in the order tried), burst trials, and where the search lands. The FE model plans one saccade
 side by side (`--fe`, minutes), as the reference whose cost the reduced model replaces.
+A six-muscle model (`--model coarse6`) is planned by the ListingPlanner, gaze shifts in (yaw,
+pitch) deg (+left, +down) from rest or a held start (`--shifts`); its trials print as pulse ms:
+(yaw, pitch) landing error deg.
 
 Run: .venv/bin/python benchmarks/bench_planner.py [--repeats 2] [--fe] [--saccades 10:right,5:left:0]
+     .venv/bin/python benchmarks/bench_planner.py --model coarse6 [--shifts 10:0,14:14,0:0>0:-15]
 """
 import argparse
 import os
@@ -23,6 +27,30 @@ from support.machine import machine  # noqa: E402
 SACCADES = [(10, "right", 0), (10, "left", 0), (10, "down", 0), (15, "up", 0), (15, "down", 0),
             (20, "left", 0), (20, "right", 0), (10, "right", -10), (10, "left", 10),
             (5, "left", 0), (5, "right", 0), (2, "left", 0), (30, "left", 0)]
+# six muscles: (start, target), (yaw, pitch) deg, +left / +down
+SHIFTS = [((0, 0), (10, 0)), ((0, 0), (-10, 0)), ((0, 0), (0, 10)), ((0, 0), (0, -15)), ((0, 0), (10, -10)),
+          ((0, 0), (-10, 10)), ((0, 0), (14, 14)), ((0, 0), (20, 0)), ((0, 0), (0, 5)), ((0, 0), (5, 0))]
+
+
+def parse_shifts(text):
+    """[YAW:PITCH>]YAW:PITCH,... -> [((yaw, pitch) start, (yaw, pitch) target)], start (0, 0) if not given."""
+    def gaze(item, part):
+        try:
+            yaw, pitch = (float(v) for v in part.split(":"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r}: {part!r} is not YAW:PITCH (deg)") from None
+        return yaw, pitch
+
+    out = []
+    for item in text.split(","):
+        parts = item.split(">")
+        if len(parts) > 2:
+            raise argparse.ArgumentTypeError(f"{item!r} is not [YAW:PITCH>]YAW:PITCH")
+        start, target = (gaze(item, parts[0]) if len(parts) == 2 else (0.0, 0.0)), gaze(item, parts[-1])
+        if start == target:
+            raise argparse.ArgumentTypeError(f"{item!r}: the start and the target are the same gaze")
+        out.append((start, target))
+    return out
 
 
 def parse_saccades(text):
@@ -52,13 +80,27 @@ def plan_once(sim, amplitude, direction, start, progress=None):
     return time.process_time() - t0, planner, prof
 
 
+def shift_once(sim, start, target, progress=None):
+    from eye_orbit_core.planner3d import ListingPlanner
+    planner = ListingPlanner(sim, progress=progress)
+    t0 = time.process_time()
+    prof = planner.plan_shift(start, target)
+    return time.process_time() - t0, planner, prof
+
+
 def row(label, cpu, planner, prof):
     s = prof.info["search"]
-    trials = ", ".join(f"{p * 1e3:.0f}: {e:+.2f}" for p, e in s["trials"])
+    landed = s["landing_error_deg"]
+    if isinstance(landed, list):  # six muscles: (yaw, pitch) errors
+        trials = ", ".join(f"{t[0] * 1e3:.0f}: ({t[1]:+.2f}, {t[2]:+.2f})" for t in s["trials"])
+        lands = f"{s['probes']} probes  lands ({landed[0]:+.2f}, {landed[1]:+.2f}) deg"
+    else:
+        trials = ", ".join(f"{p * 1e3:.0f}: {e:+.2f}" for p, e in s["trials"])
+        lands = f"lands {landed:+.2f} deg"
     bursts = ", ".join(f"{b:.2f}: {e:+.2f}" for b, e in s.get("burst_trials", []))
-    print(f"  {label:<22} {cpu:6.2f} s  {planner.static_solves:2d} statics  {s['steps']:4d} steps  "
-          f"lands {s['landing_error_deg']:+.2f} deg{'' if s['converged'] else ' (not converged)'}  "
-          f"trials [{trials}]" + (f"  bursts [{bursts}]" if bursts else ""), flush=True)
+    print(f"  {label:<22} {cpu:6.2f} s  {planner.static_solves:2d} statics  {s['steps']:4d} steps  {lands}"
+          f"{'' if s['converged'] else ' (not converged)'}  trials [{trials}]"
+          + (f"  bursts [{bursts}]" if bursts else ""), flush=True)
 
 
 def main(argv=None):
@@ -68,7 +110,9 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2, help="plans per saccade; the least CPU is printed")
     ap.add_argument("--saccades", type=parse_saccades, default=SACCADES,
                     help="AMPLITUDE:DIRECTION[:START],... (default: the set in the docstring)")
-    ap.add_argument("--fe", action="store_true", help="also plan the first saccade on the FE model (minutes)")
+    ap.add_argument("--shifts", type=parse_shifts, default=SHIFTS,
+                    help="six-muscle models: [YAW:PITCH>]YAW:PITCH,... deg, +left/+down (default: the set above)")
+    ap.add_argument("--fe", action="store_true", help="also plan the first saccade or shift on the FE (minutes)")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -80,24 +124,31 @@ def main(argv=None):
     with threadpool_limits(limits=1):
         t0 = time.process_time()
         sim = Simulation(args.model, backend="rom", rom=args.rom)
-        plan_once(sim, 10.0, "right", 0.0)  # loads the compiled kernels
+        six = "SO" in sim.muscles  # the obliques: the ListingPlanner and (yaw, pitch) shifts
+        if six:
+            shift_once(sim, (0.0, 0.0), (10.0, 0.0))  # loads the compiled kernels
+            cases = [(f"({t[0]:g}, {t[1]:g}) from ({s[0]:g}, {s[1]:g})", shift_once, (sim, s, t))
+                     for s, t in args.shifts]
+        else:
+            plan_once(sim, 10.0, "right", 0.0)  # loads the compiled kernels
+            cases = [(f"{a:g} {d} from {s:g}", plan_once, (sim, a, d, s)) for a, d, s in args.saccades]
         print(f"reduced model {args.model}: set-up and a first plan {time.process_time() - t0:.1f} s CPU")
         print(f"  {'saccade (deg, from)':<22} {'CPU':>8}")
         total = []
-        for amplitude, direction, start in args.saccades:
+        for label, plan, plan_args in cases:
             try:
-                runs = [plan_once(sim, amplitude, direction, start) for _ in range(args.repeats)]
-            except ValueError as exc:  # saccade.OutOfRange: a target the recti cannot hold
-                print(f"  {amplitude:g} {direction} from {start:g}: not planned: {exc}", flush=True)
+                runs = [plan(*plan_args) for _ in range(args.repeats)]
+            except ValueError as exc:  # saccade.OutOfRange: a target the model cannot hold
+                print(f"  {label}: not planned: {exc}", flush=True)
                 continue
             cpu = min(r[0] for r in runs)
             total.append(cpu)
-            row(f"{amplitude:g} {direction} from {start:g}", cpu, *runs[0][1:])
+            row(label, cpu, *runs[0][1:])
         print(f"  sum of the least CPU per plan: {sum(total):.2f} s over {len(total)} plans; "
               f"{sum(c < 1.0 for c in total)} of them under 1 s")
         if args.fe:
-            amplitude, direction, start = args.saccades[0]
-            print(f"  FE model {args.model}: building it and planning {amplitude:g} {direction} (minutes)", flush=True)
+            label, plan, plan_args = cases[0]
+            print(f"  FE model {args.model}: building it and planning {label} (minutes)", flush=True)
             fe = Simulation(args.model)
             wall = [time.monotonic()]
 
@@ -106,7 +157,7 @@ def main(argv=None):
                     wall[0] = time.monotonic()
                     print(f"    FE plan: {k} solves (statics and time steps) so far", flush=True)
 
-            row(f"FE: {amplitude:g} {direction} from {start:g}", *plan_once(fe, amplitude, direction, start, progress))
+            row(f"FE: {label}", *plan(fe, *plan_args[1:], progress=progress))
 
 
 if __name__ == "__main__":
