@@ -296,7 +296,8 @@ class ListingPlanner(SaccadePlanner):
         zeroed by the pulse duration as SaccadePlanner._search_pulse does in 1-D (the same probe
         run and landings, _pulse_runs, and the same secant, saccade._secant_in_bracket; the first
         landing is the probe's end, the second the pulse end where the eye, coasting on as far
-        as it did after the probe's end, would land on the target), its
+        as it did after the probe's end, would land on the target; where the bracket closes on
+        an end landed at an earlier aim, that end leaves it), its
         direction error by turning the pulse (make's aim): a secant on the aims tried, the first
         turn by the direction error itself (what the rest Jacobian predicts). The direction error
         is the cross component scaled to the target's distance, cross x A / (A + along): a pulse
@@ -324,6 +325,7 @@ class ListingPlanner(SaccadePlanner):
 
         trials = []      # (n, aim deg, 2-D error rad, torsion rad)
         along = {}       # n -> error along the movement (rad) of the last landing at n (the secant's)
+        landed_aim = {}  # n -> the aim of that landing
         direction = {}   # aim deg -> direction error (deg at the target's distance) of its last landing
 
         try:
@@ -335,7 +337,7 @@ class ListingPlanner(SaccadePlanner):
                 land(n)
                 e = yaw_pitch() - target
                 trials.append((n, aim, e, float(torsion(sim.state.bodies[0].R))))
-                along[n] = float(e @ u)
+                along[n], landed_aim[n] = float(e @ u), aim
                 direction[aim] = float(np.degrees(e @ across) * amplitude / (amplitude + e @ u))
                 return e
 
@@ -373,8 +375,25 @@ class ListingPlanner(SaccadePlanner):
                         lo, e_lo = n, along[n]
                     else:
                         hi = n
+                    was_turned = turned()
+                    if hi - lo <= 1:
+                        # the bracket closed; an end landed at an earlier aim says little of this
+                        # one (a turn moves the landing along the movement too): it leaves the
+                        # bracket and the secant, and the bracket reopens to the probe's end or
+                        # to the start
+                        if landed_aim.get(hi, aim) != aim and n_max > lo + 1:
+                            del along[hi]
+                            hi = n_max
+                        elif landed_aim.get(lo, aim) != aim and hi > n0 + 1:
+                            del along[lo]
+                            lo, e_lo = n0, -amplitude
+                        else:
+                            break
+                        if _secant_root(along) is None:
+                            n = (lo + hi) // 2
+                            continue
                     n = _secant_in_bracket(along, lo, e_lo, hi)
-                    if not turned() and n in along:  # the interpolation repeats itself: halve instead
+                    if not was_turned and n in along:  # the interpolation repeats itself: halve instead
                         n = (lo + hi) // 2
                         if n in along:
                             break

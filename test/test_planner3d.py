@@ -321,6 +321,21 @@ def test_the_second_landing_is_aimed_by_the_coast_measured_at_the_probes_end():
     assert np.hypot(*search["landing_error_deg"]) <= p.landing_tolerance_deg
 
 
+@pytest.mark.slow
+def test_a_bracket_end_landed_at_an_earlier_aim_leaves_the_bracket_on_the_fe():
+    """(14, 14) deg on the six-muscle FE eye: after the aim turned, the pulse bracket closed
+    between 47 ms (landed at the last aim, short) and 48 ms (landed at an earlier aim, long),
+    and the search stopped 0.35 deg off. An end landed at another aim now leaves the bracket
+    and the secant: the search lands within its tolerance."""
+    from eye_orbit_core.simulation import Simulation
+    p = ListingPlanner(Simulation("coarse6", "calibrated"))
+    prof = p.plan_shift((0.0, 0.0), (14.0, 14.0))
+    search = prof.info["search"]
+    aims = [t[3] for t in search["trials"]]
+    assert len(set(aims)) >= 3, search["trials"]  # the pulse was turned twice
+    assert search["converged"] and np.hypot(*search["landing_error_deg"]) <= p.landing_tolerance_deg, search
+
+
 @pytest.mark.ros
 def test_the_generator_plans_the_drive_for_a_node_with_activation_dynamics(generator6):
     """activation_dynamics true: the planning simulation filters the commands as the node does."""
