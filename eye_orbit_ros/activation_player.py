@@ -166,6 +166,8 @@ def main(argv=None):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+    from eye_orbit_ros.shutdown import shutdown_rclpy
+
     stop = {"sig": None}
 
     def on_signal(signum, frame):
@@ -263,8 +265,7 @@ def main(argv=None):
         pass
     finally:
         node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy()
         for s, h in prev.items():
             signal.signal(s, h)
     return code

@@ -42,6 +42,7 @@ from eye_orbit_core.progress import log_reporter
 from eye_orbit_core.runner import Runner
 from eye_orbit_ros import messages
 from eye_orbit_ros.parameters import BY_NAME, PARAMETERS, check, defaults_for_eye
+from eye_orbit_ros.shutdown import shutdown_rclpy
 
 NODE_NAME = "eye_dynamics"
 # rest.run: a least-squares search of at most 60 static solves (Jacobian columns included), then
@@ -375,8 +376,7 @@ def main(args=None):
         if node is not None:
             node.shutdown()
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy()
     return code
 
 

@@ -62,6 +62,7 @@ from eye_orbit_core.saccade import (BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, Acti
 from eye_orbit_core.simulation import Simulation
 from eye_orbit_ros.eye_dynamics import REST_SOLVES_MAX
 from eye_orbit_ros.parameters import BY_NAME, defaults_for_eye
+from eye_orbit_ros.shutdown import shutdown_rclpy
 
 PROGRESS_EVERY_S = 3.0  # wall s between progress lines
 MIN_SHIFT_DEG = 0.1     # a live target's component smaller than this is no shift on that axis
@@ -560,8 +561,7 @@ def main(argv=None):
         if node is not None:
             node.stop()
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy()
     return 0
 
 

@@ -213,7 +213,8 @@ SLOW_TESTS = {
 
 # modules that need ROS 2 (rclpy or the colcon-installed executables): `-m "not ros"` leaves them out
 ROS_MODULES = {"test_ros_node.py", "test_demo.py", "test_saccade_generator.py", "test_activation_player.py",
-               "test_mcap_log.py", "test_offline.py", "test_demo_targets.py"}
+               "test_mcap_log.py", "test_offline.py", "test_demo_targets.py",
+               "test_ros_shutdown.py"}
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
