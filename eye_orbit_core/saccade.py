@@ -238,7 +238,9 @@ class SaccadePlanner:
       innervation (agonist a_r + k, antagonist max(0, a_r - k), the others at rest), k found by a
       secant search of static FE solves (cached per target);
     pulse: the agonist bursts to burst_activation(A) = step + burst_gain (1 - exp(-A /
-      burst_scale_deg)) (at most 1) and the antagonist is silent. The burst rate of the
+      burst_scale_deg)) (at most 1) and the antagonist is silent (where even the shortest
+      pulse overshoots, the search lowers the burst, and below none makes the antagonist's
+      pause shallower: _search_burst). The burst rate of the
       brainstem's burst neurons grows with the saccade's size and saturates (Van Gisbergen et
       al. 1981), and in a viscous plant the peak velocity follows the pulse force above the step,
       so the burst saturates with the scale of the main sequence's velocity. The pulse duration
@@ -399,19 +401,26 @@ class SaccadePlanner:
                 "pulse_activation": pulse_a, "slide_tau_s": self.slide_tau}
 
         def make(pulse_s, burst=1.0):
-            """The pulse-step with a pulse of pulse_s, its burst `burst` x the law's above the step."""
+            """The pulse-step with a pulse of pulse_s, its burst `burst` x the law's above the
+            step; below 0 the agonist holds its step and the antagonist keeps -burst of its step
+            (a shallower pause; -1: none, a plain step)."""
             t1 = t0 + pulse_s
-            a = step[ag] + burst * (pulse_a - step[ag])
+            a = step[ag] + max(burst, 0.0) * (pulse_a - step[ag])
+            a_ant = -burst * step[ant] if burst < 0 else 0.0
             segs = {m: PulseStep(start[m], t0, start[m], t1, step[m], self.slide_tau) for m in self.sim.muscles}
             segs[ag] = PulseStep(start[ag], t0, a, t1, step[ag], self.slide_tau)
-            segs[ant] = PulseStep(start[ant], t0, 0.0, t1, step[ant], self.slide_tau)
-            return ActivationProfile(segs, dict(info, pulse_s=pulse_s, pulse_activation=a, burst_fraction=burst))
+            segs[ant] = PulseStep(start[ant], t0, a_ant, t1, step[ant], self.slide_tau)
+            return ActivationProfile(segs, dict(info, pulse_s=pulse_s, pulse_activation=a, burst_fraction=burst,
+                                                antagonist_pulse_activation=a_ant))
 
         if not self.search:
             return make(guess)
         state = self._held[(direction in ("left", "right"), round(float(start_deg), 4))]
         held = None if state is None else (state, start)
-        pulse_s, burst, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0, held)
+        # the pause can be made shallower only where the antagonist has a step to pause from
+        floor = -1.0 if step[ant] > 0 else 0.0
+        pulse_s, burst, report = self._search_pulse(make, guess, target, amplitude_deg, direction, t0, held,
+                                                    burst_floor=floor)
         prof = make(pulse_s, burst)
         prof.info["search"] = report
         return prof
@@ -482,7 +491,7 @@ class SaccadePlanner:
         dynamics = ((dict(acts), dict(acts)),) if getattr(sim, "activation_dynamics", None) else ()
         sim.restore((s, sim.model.muscle_lengths(sim.full_state(s))) + dynamics)
 
-    def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0, held=None):
+    def _search_pulse(self, make, guess, target_deg, amplitude_deg, direction, t0, held=None, burst_floor=0.0):
         """Pulse duration (and burst height) that land the eye on the target, from the held
         start `held` (_start_held; None: rest): one probe run holds the pulse and keeps the state at
         every step; each candidate duration restarts from its snapshot and runs the slide-step
@@ -494,8 +503,8 @@ class SaccadePlanner:
         saccades, the first of them the probe's end; aimed so, they take one or two. The pulse is
         simulated once, not per trial (_pulse_runs). Where even the shortest pulse lands past
         the target, the burst is too strong for the saccade: its height is searched at that
-        pulse length (_search_burst). When two pulses longer than that overshoot, the secant
-        through their landings estimates the shortest pulse's (report's
+        pulse length (_search_burst, down to `burst_floor`). When two pulses longer than that
+        overshoot, the secant through their landings estimates the shortest pulse's (report's
         "shortest_pulse_estimate_deg"), which only aims the burst search: that landing is not
         simulated. Returns (pulse_s, burst fraction, report)."""
         sim = self.sim
@@ -573,7 +582,7 @@ class SaccadePlanner:
                 best, landed = n0 + 1, estimate
             if landed > tol and best == n0 + 1 and len(trials) < self.max_trials:
                 bursts, _ = self._search_burst(make, best, t0, held, error, landed, np.radians(amplitude_deg), tol,
-                                               self.max_trials - len(trials), runs)
+                                               self.max_trials - len(trials), runs, floor=burst_floor)
                 if estimate is not None:
                     del bursts[1.0]  # not landed: the estimate
                 burst = min(bursts, key=lambda b: abs(bursts[b]))
@@ -589,17 +598,21 @@ class SaccadePlanner:
             report["shortest_pulse_estimate_deg"] = float(np.degrees(estimate))
         return best * dt - t0, burst, report
 
-    def _search_burst(self, make, n, t0, held, error, e_full, amplitude, tol, budget, runs, measure=None):
+    def _search_burst(self, make, n, t0, held, error, e_full, amplitude, tol, budget, runs, measure=None,
+                      floor=0.0):
         """Burst heights (fractions of the law's burst above the step) tried at the pulse ending
         at step n: ({fraction: landing error}, the full burst's `e_full` included, {fraction:
         measure()} where the eye stopped, for what else a caller reads there; `e_full` may be
         an estimate): a secant on the fraction (_secant_root), the first by the landed
-        amplitude taken proportional to it, none below no burst at all (fraction 0), at most
-        `budget` runs. Each run starts at the held start and stops where the eye stops, below
-        STOP_FRACTION of its own peak speed after the pulse (at most `settle` s after it).
+        amplitude taken proportional to it, none below `floor`, at most `budget` runs. The
+        floor is 0 where make's pulse at fraction 0 is the step itself (the 3-D planner's:
+        its pairs' increments take the antagonist's pause with the burst); the 1-D planner's
+        antagonist still pauses at 0, and its floor -1 makes that pause shallower. Each run
+        starts at the held start and stops where the eye stops, below STOP_FRACTION of its
+        own peak speed after the pulse (at most `settle` s after it).
         Small saccades need this: a burst that saturates with the amplitude is too strong for
         them, and after even the shortest pulse the slide back to the step (slide_tau) carries
-        the eye past a near target."""
+        the eye past a near target; at 1-2 deg the antagonist's full pause alone does."""
         sim, dt = self.sim, self.sim.dt
         bursts, measured = {1.0: e_full}, {}
 
@@ -627,9 +640,13 @@ class SaccadePlanner:
             if abs(bursts[b]) <= tol:
                 break
             b_next = _secant_root(bursts)
-            # no burst at all is the floor: where the secant goes below it, the step alone
-            # is tried once, and if even that lands past the target nothing lower will land
-            b_next = 0.5 * b if b_next is None else min(max(b_next, 0.0), 1.0)
+            # where the secant goes below the floor, the floor is tried once, and if even that
+            # lands past the target nothing lower will land
+            b_next = 0.5 * b if b_next is None else min(max(b_next, floor), 1.0)
+            if b_next < 0.0 and 0.0 not in bursts:
+                # the pulse changes form at no burst (below it the antagonist's pause), so the
+                # secant through bursts above it does not reach below: no burst is landed first
+                b_next = 0.0
             if b_next in bursts:
                 break
             b = b_next

@@ -188,17 +188,33 @@ def test_a_small_saccade_whose_shortest_pulse_overshoots_gets_a_lower_burst(rom_
     assert stop - 5.0 == pytest.approx(full, abs=0.1)
 
 
-def test_a_burst_search_stops_at_no_burst(rom_sim):
-    """2 deg to the left from rest: even with no burst above the step the eye lands past the
-    target (the antagonist's pause and the slide carry it on), so the burst search tries no
-    burst once and stops there; before it halved the burst toward zero in runs that all landed
-    the same (0.026, 0.0013, 6e-5 of the law's burst, each about 0.3 deg long)."""
+def test_a_saccade_too_small_for_no_burst_gets_a_shallower_antagonist_pause(rom_sim):
+    """2 deg to the left from rest: even with no burst above the step the eye stops about
+    0.3 deg past the target (the antagonist's full pause and the slide carry it on; the search
+    stopped there, not converged, before). Below no burst the search makes the antagonist's
+    pause shallower (a negative fraction: the antagonist keeps -fraction of its step through
+    the pulse): the plan lands within the tolerance, and replayed from rest it stops there;
+    the same pulse with the full pause, replayed, stops past the tolerance as the search's
+    own no-burst landing did."""
     sim = rom_sim
     planner = SaccadePlanner(sim)
     prof = planner.plan(2.0, "left", t0=0.005)
     search = prof.info["search"]
+    assert search["converged"] and abs(search["landing_error_deg"]) <= planner.landing_tolerance_deg, search
+    burst = prof.info["burst_fraction"]
+    assert -1.0 <= burst < 0.0, search
+    step = planner.step_activations(2.0, "left")
+    assert prof.info["pulse_activation"] == pytest.approx(step["LR"])  # no burst above the step
+    assert prof.info["antagonist_pulse_activation"] == pytest.approx(-burst * step["MR"])
+    assert 0.0 < prof.segments["MR"].pulse < step["MR"]
     bursts = dict(search["burst_trials"])
-    assert 0.0 in bursts and all(b == 0.0 or b > 0.1 for b in bursts), search
-    assert bursts[0.0] > planner.landing_tolerance_deg, search  # no burst still lands past
-    assert prof.info["burst_fraction"] == 0.0 and search["landing_error_deg"] == pytest.approx(bursts[0.0])
-    assert len(bursts) <= 3, search  # the law's burst, one secant, the floor
+    assert bursts[0.0] > planner.landing_tolerance_deg, search  # no burst is landed first, and overshoots
+    assert len(bursts) <= 4, search  # the law's burst, one secant, no burst, one below
+    sim.reset()
+    stop, _ = _stop(sim, prof, 0)
+    assert stop - 2.0 == pytest.approx(search["landing_error_deg"], abs=0.05)
+    d = prof.to_dict()  # the same pulse with no burst and the antagonist's full pause
+    d["segments"]["LR"]["pulse"], d["segments"]["MR"]["pulse"] = step["LR"], 0.0
+    sim.reset()
+    stop, _ = _stop(sim, ActivationProfile.from_dict(d), 0)
+    assert stop - 2.0 > planner.landing_tolerance_deg
