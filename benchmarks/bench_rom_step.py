@@ -11,10 +11,11 @@ includes its outputs too (Simulation.outputs). Gaze error: RMS and max over the 
 
 The ROM is the one given with --rom (a .npz of ReducedModel.save), else trained here from two
 cached FE trajectories (A and B, the schedules below; computed once per FE model hash and kept
-in the cache dir), with --energy-tol / --ecsw-tol. Sequence A is in that training set, C is not.
+in the cache dir), with --energy-tol / --ecsw-tol. Sequence A is in that training set, C is not;
+H holds rest (no command).
 numba and BLAS run one thread, as in the integrator.
 
-Run: .venv/bin/python benchmarks/bench_rom_step.py [--sequence A|B|C] [--steps N] [--rom PATH]
+Run: .venv/bin/python benchmarks/bench_rom_step.py [--sequence A|B|C|H] [--steps N] [--rom PATH]
      [--energy-tol 1e-6] [--ecsw-tol 1e-3] [--variants realtime,simulation,full,rtol1e-5,tight] [--components] [--profile]
      [--rom-only]
 """
@@ -37,6 +38,7 @@ SEQUENCES = {  # step k (1 ms each) -> activations changed from the resting ones
     "B": (35, lambda k: {"LR": 0.5, "MR": 0.0, "SR": 0.3} if k < 20 else {"LR": 0.25, "MR": 0.08, "SR": 0.15}),
     "C": (45, lambda k: {"SR": 0.5, "IR": 0.0} if k < 20 else {"SR": 0.0, "IR": 0.4} if k < 35
           else {"SR": 0.1, "IR": 0.2}),
+    "H": (40, lambda k: {}),  # holding the resting activations: what an eye waiting for its first command steps
 }
 TRAINING = ("A", "B")
 

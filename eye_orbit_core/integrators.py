@@ -83,7 +83,11 @@ def newton(problem, state, evaluate, build, solver, settings, tag=None, merit=No
     """
     reuse = settings.reuse_tangent and solver.has_factor(tag)
     observe = getattr(solver, "observe", None)
-    r, data, info = evaluate(state, not reuse)
+    # with tangent reuse on, the start's residual comes alone even when there is no factor to
+    # reuse yet: a step that starts converged (a hold) needs no tangent, and one that does not
+    # evaluates it below (data is None); evaluating it here every such step made a reduced eye
+    # holding rest cost twice a moving one's steps (docs/rom.md, "Online cost", 2026-12-25)
+    r, data, info = evaluate(state, not settings.reuse_tangent)
     stats = NewtonStats()
     rn = np.linalg.norm(r)
     force = _force_scale(info)

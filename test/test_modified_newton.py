@@ -40,3 +40,35 @@ def test_same_trajectory_fewer_factorizations():
     assert f_mod > 1, "a large rotation should force refactorizations"
     assert it_mod >= 40
 
+
+
+def count_tangents(pb):
+    """Wraps pb.evaluate: returns {True: calls with the tangent, False: residual only}."""
+    calls = {True: 0, False: 0}
+    evaluate = pb.evaluate
+
+    def counted(*args, want_K=True, **kwargs):
+        calls[bool(want_K)] += 1
+        return evaluate(*args, want_K=want_K, **kwargs)
+    pb.evaluate = counted
+    return calls
+
+
+def test_a_step_that_starts_converged_evaluates_no_tangent():
+    # no load: rest is the equilibrium, every step starts converged and has no factor to reuse;
+    # its tangent used to be evaluated anyway (the reduced eye holding rest paid 2.9 of its 3.8 ms)
+    pb = plate_on_block(0.0)
+    calls = count_tangents(pb)
+    ga = GeneralizedAlpha(pb, 0.8, NewtonSettings(reuse_tangent=True, rtol=1e-10))
+    s = pb.initial_state()
+    for _ in range(5):
+        s = ga.advance(s, 1e-3)
+        assert [st.iterations for _, st in ga.last_stats] == [0]
+    assert calls == {True: 0, False: 5}
+    # under load the first step still evaluates its tangent (after the residual alone), and the
+    # trajectory is full Newton's, as above
+    pb = plate_on_block(4e-3)
+    calls = count_tangents(pb)
+    ga = GeneralizedAlpha(pb, 0.8, NewtonSettings(reuse_tangent=True, rtol=1e-10))
+    ga.advance(pb.initial_state(), 1e-3)
+    assert calls[True] >= 1 and ga.last_stats[0][1].factorizations >= 1
