@@ -11,6 +11,10 @@ import numpy as np
 
 THRESHOLD = 0.05       # fraction of the movement's peak speed
 MIN_PEAK_DEG_S = 20.0  # slower movements are drift, not saccades
+# post-saccadic drift is measured over this window after the offset; a saccade should hold its
+# end within 0.3 deg over it (issue 15 after Optican & Miles 1985, whose monkeys' drift the
+# cerebellum holds near zero by matching the slide to the plant)
+DRIFT_WINDOW_S = 0.300
 
 
 def line_of_sight_from_fick(fick):
@@ -67,6 +71,20 @@ def detect(t, los, threshold=THRESHOLD, min_peak=np.radians(MIN_PEAK_DEG_S), for
         out.append((a, b))
         i = max(b, j) + 1
     return [_describe(t, los, v, a, b, forces) for a, b in out]
+
+
+def drift(t, los, offset_s, window=DRIFT_WINDOW_S):
+    """Post-saccadic drift: the largest angle (deg) between the line of sight at `offset_s` and
+    where it goes in the `window` s after it, and the part of the window the series covers (s)
+    (a drift measured over less than the window may be short of the whole)."""
+    t = np.asarray(t, float)
+    los = np.asarray(los, float)
+    i = int(np.searchsorted(t, offset_s - 1e-12))
+    j = int(np.searchsorted(t, offset_s + window + 1e-12))
+    if i >= len(t):
+        return 0.0, 0.0
+    angles = angle_between(los[i:j], los[i][None])
+    return float(np.degrees(angles.max())), float(t[j - 1] - t[i])
 
 
 def _describe(t, los, v, a, b, forces):

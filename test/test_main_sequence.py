@@ -10,12 +10,13 @@ from eye_orbit_core.experiments import main_sequence
 from eye_orbit_core.saccade import OutOfRange, main_sequence_duration
 
 
-def _result(amplitude, duration_ms, velocity, overshoot=0.1, second=None):
+def _result(amplitude, duration_ms, velocity, overshoot=0.1, second=None, drift=0.2, window=0.3):
     moves = [{"amplitude_deg": amplitude}] + ([{"amplitude_deg": second}] if second else [])
     info = {"agonist": "MR", "pulse_activation": 0.7, "pulse_s": 0.03, "search": {"converged": True}}
     return {"amplitude_deg": amplitude, "duration_ms": duration_ms, "peak_velocity_deg_s": velocity,
             "overshoot_deg": overshoot, "final_gaze_deg": [-amplitude, 0.0, 0.0], "movements": moves,
-            "profile": {"info": info}, "peak_force_N": {"MR": 0.4, "LR": 0.05}}
+            "profile": {"info": info}, "peak_force_N": {"MR": 0.4, "LR": 0.05},
+            "post_saccadic_drift_deg": drift, "drift_window_s": window}
 
 
 def test_assess_judges_each_target_at_the_measured_amplitude():
@@ -30,6 +31,10 @@ def test_assess_judges_each_target_at_the_measured_amplitude():
     assert not main_sequence.assess(10.0, _result(10.0, human, 420.0, overshoot=1.5))["no_ringing"]
     # a corrective movement below 0.5 deg is not ringing
     assert main_sequence.assess(10.0, _result(10.0, human, 420.0, second=0.3))["no_ringing"]
+    # drift: at most 0.3 deg, judged over the whole 300 ms window only
+    assert good["drift_ok"]
+    assert not main_sequence.assess(10.0, _result(10.0, human, 420.0, drift=0.45))["drift_ok"]
+    assert not main_sequence.assess(10.0, _result(10.0, human, 420.0, drift=0.1, window=0.2))["drift_ok"]
 
 
 def test_run_reports_every_case_as_it_goes_and_keeps_out_of_range_ones(monkeypatch):

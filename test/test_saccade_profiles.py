@@ -104,3 +104,21 @@ def test_no_movement_in_drift():
     t = np.arange(0.0, 1.0, 1e-3)
     yaw = np.radians(5.0) * t  # 5 deg/s drift
     assert movements.detect(t, movements.line_of_sight_from_fick(np.stack([yaw, 0 * yaw], 1))) == []
+
+
+def _saccade_then(t, back_deg, tau=0.1, t_end=0.1):
+    """A 10 deg saccade to the left over 40 ms ending at t_end, then an exponential drift back."""
+    yaw = 10.0 * np.clip((t - (t_end - 0.04)) / 0.04, 0, 1) - back_deg * (1 - np.exp(-np.clip(t - t_end, 0, None) / tau))
+    return movements.line_of_sight_from_fick(np.stack([np.radians(yaw), 0 * yaw], 1))
+
+
+def test_post_saccadic_drift_is_the_largest_excursion_in_the_window():
+    t = np.arange(0.0, 0.6, 1e-3)
+    drift, covered = movements.drift(t, _saccade_then(t, 0.8), 0.1)
+    assert covered == pytest.approx(0.3)
+    assert drift == pytest.approx(0.8 * (1 - np.exp(-3.0)), rel=1e-6)
+    # a series that ends 0.2 s after the offset covers only that much
+    t = np.arange(0.0, 0.3005, 1e-3)
+    drift, covered = movements.drift(t, _saccade_then(t, 0.8), 0.1)
+    assert covered == pytest.approx(0.2) and drift == pytest.approx(0.8 * (1 - np.exp(-2.0)), rel=1e-6)
+    assert movements.drift(t, _saccade_then(t, 0.0), 0.1)[0] == pytest.approx(0.0, abs=1e-9)

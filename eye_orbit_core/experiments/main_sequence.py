@@ -4,18 +4,21 @@ oculomotor literature measures them and compared with human data (docs/validatio
 * duration D = 2.2 ms/deg x A + 21 ms (Carpenter 1988), within report.DURATION_TOLERANCE;
 * peak velocity inside the band read from Bahill et al. 1975 / Baloh et al. 1975
   (report.peak_velocity_band);
-* landing within 1 deg of the target, without ringing (no second movement after the saccade).
+* landing within 1 deg of the target, without ringing (no second movement after the saccade);
+* post-saccadic drift at most 0.3 deg over the 300 ms after the offset (movements.drift).
 """
 import hashlib
 import json
 import time
 
+from .. import movements
 from ..saccade import OutOfRange, SaccadePlanner, main_sequence_duration
 from . import case_progress
 from . import saccade as saccade_exp
 from .report import DURATION_TOLERANCE, peak_velocity_band
 
 AMPLITUDES_DEG = (5.0, 10.0, 14.0, 20.0, 30.0)
+MAX_DRIFT_DEG = 0.3  # over movements.DRIFT_WINDOW_S after the offset (issue 15)
 
 
 def assess(requested_deg, result):
@@ -33,6 +36,10 @@ def assess(requested_deg, result):
         "duration_ok": bool(dur is not None and abs(dur - d_ref) <= DURATION_TOLERANCE * d_ref),
         "peak_velocity_ok": bool(lo <= result["peak_velocity_deg_s"] <= hi),
         "no_ringing": bool(not secondary and result["overshoot_deg"] <= 1.0),
+        # judged only over the whole window: a run that ends sooner has not shown the hold
+        "drift_ok": bool(result.get("post_saccadic_drift_deg") is not None
+                         and result["drift_window_s"] >= movements.DRIFT_WINDOW_S - 1e-9
+                         and result["post_saccadic_drift_deg"] <= MAX_DRIFT_DEG),
     }
 
 
@@ -54,6 +61,7 @@ def case(sim, direction, amplitude, progress=None):
         entry["error"] = f"stopped at t = {stop['t_s'] * 1e3:.0f} ms: {stop['reason']}"
     entry.update({k: res[k] for k in ("amplitude_deg", "duration_ms", "peak_velocity_deg_s",
                                       "overshoot_deg", "final_gaze_deg")})
+    entry["post_saccadic_drift_deg"] = res.get("post_saccadic_drift_deg")
     main = max(res["movements"], key=lambda m: m["amplitude_deg"]) if res["movements"] else {}
     entry["acceleration_fraction"] = main.get("acceleration_fraction")
     ag = res["profile"]["info"]["agonist"]
@@ -132,7 +140,7 @@ def run_tasks(spec, version, amplitudes, directions, store, cluster, progress=No
     return _summary([res[k] for k in keyed], n, t0)
 
 
-CHECKS = ("lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing")
+CHECKS = ("lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "drift_ok")
 
 
 def _summary(cases, n, t0):

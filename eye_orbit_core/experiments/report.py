@@ -304,7 +304,10 @@ def _details(name, r):
     out = []
     if name == "saccade":
         out.append(f"Final gaze (yaw, pitch, roll): {', '.join(f'{v:.2f}' for v in r['final_gaze_deg'])} deg; "
-                   f"overshoot {r['overshoot_deg']:.2f} deg; direction {r.get('direction')}; "
+                   f"overshoot {r['overshoot_deg']:.2f} deg; "
+                   + (f"post-saccadic drift {r['post_saccadic_drift_deg']:.2f} deg over "
+                      f"{1e3 * r['drift_window_s']:.0f} ms; " if r.get("post_saccadic_drift_deg") is not None else "")
+                   + f"direction {r.get('direction')}; "
                    f"peak tensions: {', '.join(f'{m} {v:.3f} N' for m, v in r['peak_force_N'].items())}.")
         search = ((r.get("profile") or {}).get("info") or {}).get("search")
         if search:

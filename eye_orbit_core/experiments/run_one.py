@@ -227,6 +227,9 @@ def run_saccade(opts):
     plots.saccade(series, result, base + ".png")
     print(f"  amplitude {result['amplitude_deg']:.2f} deg, duration {result['duration_ms'] or float('nan'):.1f} ms, "
           f"peak velocity {result['peak_velocity_deg_s']:.0f} deg/s, overshoot {result['overshoot_deg']:.2f} deg")
+    if result.get("post_saccadic_drift_deg") is not None:
+        print(f"  post-saccadic drift {result['post_saccadic_drift_deg']:.2f} deg over the "
+              f"{1e3 * result['drift_window_s']:.0f} ms after the offset (target: at most 0.3 deg over 300 ms)")
     print("  peak tensions (N): " + ", ".join(f"{k} {v:.3f}" for k, v in result["peak_force_N"].items()))
     print(f"  final gaze (deg): {', '.join(f'{v:.2f}' for v in result['final_gaze_deg'])}")
     print(f"  wrote {base}.json, .csv, .png")
@@ -300,8 +303,8 @@ def run_main_sequence(opts):
     print(f"eye-orbit experiment main-sequence: model {opts.model}, parameter set {opts.parameter_set}, "
           f"directions {', '.join(dirs)}, backend {sim.backend}", flush=True)
     cols = ["direction", "requested_amplitude_deg", "amplitude_deg", "duration_ms", "duration_reference_ms",
-            "peak_velocity_deg_s", "peak_agonist_force_N", "overshoot_deg", "pulse_activation", "pulse_s",
-            "lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "error"]
+            "peak_velocity_deg_s", "peak_agonist_force_N", "overshoot_deg", "post_saccadic_drift_deg", "pulse_activation",
+            "pulse_s", "lands_within_1deg", "duration_ok", "peak_velocity_ok", "no_ringing", "drift_ok", "error"]
 
     def write(result):  # after every case: a stopped run keeps what it finished ("complete": false)
         result["simulation"] = backend_of(sim)

@@ -63,6 +63,19 @@ def simulate(sim, profile, t_end, progress=None):
     return out
 
 
+def _joined(first, more):
+    """A series continued by `more`, whose first sample repeats the last of `first`."""
+    out = {}
+    for k, v in first.items():
+        if isinstance(v, np.ndarray):
+            out[k] = np.concatenate([v, more[k][1:]])
+        elif isinstance(v, dict):
+            out[k] = {m: np.concatenate([v[m], more[k][m][1:]]) for m in v}
+    out["wall_time_s"] = first["wall_time_s"] + more["wall_time_s"]
+    out["stopped"] = more["stopped"]
+    return out
+
+
 # plans made by the default planner in this process, keyed by what they depend on (the model's
 # hash covers mesh, parameters and eye): `experiment all` plans the saccade once, and the sweeps'
 # baseline cases (the default model) reuse it instead of repeating the search
@@ -110,6 +123,14 @@ def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, pr
     series = simulate(sim, prof, t_end, progress)
     moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
     main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
+    hold_end = main["offset_s"] + movements.DRIFT_WINDOW_S if main else 0.0
+    planned = prof.info.get("kind") == "pulse_step"
+    if planned and until is None and series["stopped"] is None and hold_end > series["t"][-1] + 0.5 * sim.dt:
+        # a planned saccade whose profile settles before its drift window ends (a small one):
+        # the hold is run to the window's end (the paper's ramp is measured over what it runs)
+        series = _joined(series, simulate(sim, prof, hold_end))
+        moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
+        main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
     final = np.degrees(series["fick"][-1])
     yaw = np.degrees(series["fick"][:, 0]) if direction in ("left", "right") else np.degrees(series["fick"][:, 1])
     sgn = 1.0 if direction in ("left", "down") else -1.0
@@ -136,4 +157,6 @@ def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, pr
     }
     if main:
         res["peak_force_in_movement_N"] = main["peak_force_N"]
+        res["post_saccadic_drift_deg"], res["drift_window_s"] = movements.drift(
+            series["t"], series["line_of_sight"], main["offset_s"])
     return res, series
