@@ -10,7 +10,13 @@ A six-muscle model (`--model coarse6`) is planned by the ListingPlanner, gaze sh
 pitch) deg (+left, +down) from rest or a held start (`--shifts`); its trials print as pulse ms:
 (yaw, pitch) landing error deg.
 
+With `--landings 0` the four-recti planner aims each pulse by its probe alone where that pulse
+is long enough (SaccadePlanner(landings=0), a live generator's quick plan; shorter ones are
+searched as usual); with `--check` each plan is run from its start and the gaze error printed
+where the eye first stops and 350 ms after the saccade's start.
+
 Run: .venv/bin/python benchmarks/bench_planner.py [--repeats 2] [--fe] [--saccades 10:right,5:left:0]
+     [--landings 0] [--check]
      .venv/bin/python benchmarks/bench_planner.py --model coarse6 [--shifts 10:0,14:14,0:0>0:-15]
 """
 import argparse
@@ -72,9 +78,9 @@ def parse_saccades(text):
     return out
 
 
-def plan_once(sim, amplitude, direction, start, progress=None):
+def plan_once(sim, amplitude, direction, start, progress=None, landings=6):
     from eye_orbit_core.saccade import SaccadePlanner
-    planner = SaccadePlanner(sim, progress=progress)
+    planner = SaccadePlanner(sim, progress=progress, landings=landings)
     t0 = time.process_time()
     prof = planner.plan(amplitude, direction, start_deg=start)
     return time.process_time() - t0, planner, prof
@@ -88,10 +94,33 @@ def shift_once(sim, start, target, progress=None):
     return time.process_time() - t0, planner, prof
 
 
+def check(sim, planner, prof, amplitude, direction, start):
+    """The plan run from its held start: the gaze error (deg, along the direction) where the eye
+    first stops (speed below STOP_FRACTION of its peak, as the search measures it) and at 350 ms."""
+    import numpy as np
+    from eye_orbit_core.saccade import STOP_FRACTION
+    axis = 0 if direction in ("left", "right") else 1
+    sign = 1.0 if direction in ("left", "down") else -1.0
+    held = planner._held[(direction in ("left", "right"), round(float(start), 4))]
+    planner._start_held(None if held is None else (held, planner.step_activations(start, direction)))
+    g = []
+    while sim.t < 0.35 - 1e-9:
+        sim.set_activations(prof(sim.t))
+        sim.step()
+        g.append(sign * (np.degrees(sim.model.gaze(sim.state)["fick_rad"][axis]) - prof.info["target_deg"]))
+    speed = np.abs(np.diff(g))
+    peak = int(speed.argmax())
+    stop = next((i + 1 for i in range(peak, len(speed)) if speed[i] < STOP_FRACTION * speed[peak]), len(g) - 1)
+    sim.reset()
+    return f"run: {g[stop]:+.2f} deg where it stops ({stop + 1} ms), {g[-1]:+.2f} deg at 350 ms"
+
+
 def row(label, cpu, planner, prof):
     s = prof.info["search"]
-    landed = s["landing_error_deg"]
-    if isinstance(landed, list):  # six muscles: (yaw, pitch) errors
+    landed = s.get("landing_error_deg")
+    if s.get("aimed_by_probe"):
+        trials, lands = "", f"aimed by the probe, pulse {prof.info['pulse_s'] * 1e3:.0f} ms"
+    elif isinstance(landed, list):  # six muscles: (yaw, pitch) errors
         trials = ", ".join(f"{t[0] * 1e3:.0f}: ({t[1]:+.2f}, {t[2]:+.2f})" for t in s["trials"])
         lands = f"{s['probes']} probes  lands ({landed[0]:+.2f}, {landed[1]:+.2f}) deg"
     else:
@@ -99,7 +128,7 @@ def row(label, cpu, planner, prof):
         lands = f"lands {landed:+.2f} deg"
     bursts = ", ".join(f"{b:.2f}: {e:+.2f}" for b, e in s.get("burst_trials", []))
     print(f"  {label:<22} {cpu:6.2f} s  {planner.static_solves:2d} statics  {s['steps']:4d} steps  {lands}"
-          f"{'' if s['converged'] else ' (not converged)'}  trials [{trials}]"
+          f"{'' if s['converged'] in (True, None) else ' (not converged)'}  trials [{trials}]"
           + (f"  bursts [{bursts}]" if bursts else ""), flush=True)
 
 
@@ -113,6 +142,10 @@ def main(argv=None):
     ap.add_argument("--shifts", type=parse_shifts, default=SHIFTS,
                     help="six-muscle models: [YAW:PITCH>]YAW:PITCH,... deg, +left/+down (default: the set above)")
     ap.add_argument("--fe", action="store_true", help="also plan the first saccade or shift on the FE (minutes)")
+    ap.add_argument("--landings", type=int, default=6, help="landings the 1-D search may simulate; 0: aimed by "
+                    "the probe alone where its pulse is long enough")
+    ap.add_argument("--check", action="store_true", help="run each plan from its start and print its gaze error "
+                    "where the eye stops and at 350 ms")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -131,7 +164,8 @@ def main(argv=None):
                      for s, t in args.shifts]
         else:
             plan_once(sim, 10.0, "right", 0.0)  # loads the compiled kernels
-            cases = [(f"{a:g} {d} from {s:g}", plan_once, (sim, a, d, s)) for a, d, s in args.saccades]
+            cases = [(f"{a:g} {d} from {s:g}", plan_once, (sim, a, d, s, None, args.landings))
+                     for a, d, s in args.saccades]
         print(f"reduced model {args.model}: set-up and a first plan {time.process_time() - t0:.1f} s CPU")
         print(f"  {'saccade (deg, from)':<22} {'CPU':>8}")
         total = []
@@ -144,6 +178,8 @@ def main(argv=None):
             cpu = min(r[0] for r in runs)
             total.append(cpu)
             row(label, cpu, *runs[0][1:])
+            if args.check and not six:
+                print("  " + " " * 22 + check(sim, *runs[0][1:], *plan_args[1:4]), flush=True)
         print(f"  sum of the least CPU per plan: {sum(total):.2f} s over {len(total)} plans; "
               f"{sum(c < 1.0 for c in total)} of them under 1 s")
         if args.fe:

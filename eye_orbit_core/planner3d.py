@@ -62,6 +62,9 @@ class ListingPlanner(SaccadePlanner):
             raise ValueError(f"ListingPlanner needs the six-muscle model (the obliques); {sim.model_name!r} has "
                              f"muscles {sim.muscles}, missing {sorted(missing)}")
         super().__init__(sim, **settings)
+        if self.max_trials == 0:
+            raise ValueError("landings 0 (a pulse aimed by the probe alone) is the four-recti planner's; the "
+                             "six-muscle search needs at least one landing")
         self._k = {}            # target key -> increments k (3)
         self._jacobian = None   # d(yaw, pitch, torsion)/dk at rest (rad per unit activation)
         self._static = {}       # target key -> its static state (a search's start)

@@ -179,6 +179,15 @@ PROBE_SPAN = 4.0
 # only needs to be of the right order
 COAST_S = 0.022
 STOP_FRACTION = THRESHOLD  # the eye has stopped below this fraction of its peak speed, as movements.py measures
+# a plan aimed by the probe alone (landings=0) takes the pulse end whose coasting landing is on
+# the target where that pulse is at least AIM_MIN_PULSE_S long: on the reduced coarse eye, 10-20
+# deg saccades from rest and back with such pulses (9-113 ms) are 0.02-0.64 deg off at 350 ms
+# (the full search: 0.16-0.90, as the eye drifts after its landing; where the eye first stops
+# the aimed ones are up to 0.64 deg off, the searched ones 0.25), 5 deg ones (4-5 ms) 1.6 deg
+# past, the burst too strong for them; shorter pulses, and probes that never reach the target,
+# are searched with AIM_FALLBACK_LANDINGS
+AIM_MIN_PULSE_S = 0.007
+AIM_FALLBACK_LANDINGS = 6
 
 
 class OutOfRange(ValueError):
@@ -250,16 +259,23 @@ class SaccadePlanner:
       time constant `slide_tau`.
     Nothing is tuned per amplitude: the burst law, slide_tau and the search rule are the same
     for all (burst_gain and slide_tau were set once, on the 14 deg saccade, docs/validation.md).
+    landings: how many landings the search may simulate; 0 aims the pulse by the probe alone
+    where its pulse is long enough (AIM_MIN_PULSE_S), for live targets: about half the search's
+    time steps (shorter pulses are searched as usual).
     progress(k) is called after each FE solve of the planning (static solve or time step; k
     counts them; how many there will be is not known).
     """
 
     def __init__(self, sim, burst_gain=None, burst_scale_deg=BURST_SCALE_DEG, pulse_fraction=0.6,
-                 slide_tau=SLIDE_TAU, tolerance_deg=0.05, search=True, settle=0.080, progress=None):
+                 slide_tau=SLIDE_TAU, tolerance_deg=0.05, search=True, settle=0.080, progress=None, landings=6):
         self.sim = sim
         self.search = search
         self.landing_tolerance_deg = 0.25
-        self.max_trials = 6
+        # landing trials the search may simulate; 0: the pulse is aimed by the probe alone (its
+        # end whose coasting landing is on the target), no landing simulated, the burst not searched
+        self.max_trials = int(landings)
+        if self.max_trials < 0:
+            raise ValueError(f"landings must be >= 0, got {landings}")
         self.settle = float(settle)
         self.progress = progress
         self.burst_gain = BURST_GAIN if burst_gain is None else float(burst_gain)
@@ -540,6 +556,16 @@ class SaccadePlanner:
             x = sign * (np.asarray(runs["path"]) - target)  # the probe's error at each pulse end
             coasting = x + COAST_S * np.diff(x, prepend=x[0]) / dt  # and where the eye would land from there
             lo, hi = n0, n_max
+            aimed = _coast_end(coasting, lo, hi) if runs["passed"] and hi - lo > 1 else None
+            if self.max_trials == 0 and aimed is not None and aimed * dt - t0 >= AIM_MIN_PULSE_S - 1e-12:
+                # aimed by the probe alone: its coasting estimate is the plan (no landing simulated)
+                return aimed * dt - t0, 1.0, {"trials": [], "aimed_by_probe": True, "converged": None,
+                                              "landing_estimate_deg": float(np.degrees(coasting[aimed])),
+                                              "steps": runs["steps"]}
+            # with landings 0, a short aimed pulse (whose coasting estimate misses the slide's push:
+            # 5 deg saccades land 1.6 deg past it) or a probe that never reached the target is
+            # searched as usual, on the same probe
+            budget = self.max_trials or AIM_FALLBACK_LANDINGS
             if runs["passed"] or trial(hi) >= 0:
                 # bracket (lo, hi): e(lo) < 0 (a one-step pulse leaves the eye about where it
                 # was, not simulated), e(hi) > 0 (where the probe passed the target, the eye
@@ -548,7 +574,7 @@ class SaccadePlanner:
                 # coasting landing's slope there, then the secant through the two landings
                 # nearest the target (the landing is close to linear in the pulse length)
                 n = _coast_end(coasting, lo, hi) if hi - lo > 1 else hi
-                while len(trials) < self.max_trials:
+                while len(trials) < budget:
                     e = trial(n)
                     if abs(e) <= tol:
                         break
@@ -574,15 +600,15 @@ class SaccadePlanner:
                             break
                         estimate = None
                 if hi not in trials and (not trials or min(map(abs, trials.values())) > tol) \
-                        and len(trials) < self.max_trials:
+                        and len(trials) < budget:
                     trial(hi)  # the bracket closed on its untried end: that landing too
             best = min(trials, key=lambda k: abs(trials[k]))
             burst, landed, bursts = 1.0, trials[best], {}
             if estimate is not None:
                 best, landed = n0 + 1, estimate
-            if landed > tol and best == n0 + 1 and len(trials) < self.max_trials:
+            if landed > tol and best == n0 + 1 and len(trials) < budget:
                 bursts, _ = self._search_burst(make, best, t0, held, error, landed, np.radians(amplitude_deg), tol,
-                                               self.max_trials - len(trials), runs, floor=burst_floor)
+                                               budget - len(trials), runs, floor=burst_floor)
                 if estimate is not None:
                     del bursts[1.0]  # not landed: the estimate
                 burst = min(bursts, key=lambda b: abs(bursts[b]))

@@ -26,7 +26,8 @@ replaces targets_deg and axis, for any model), or amplitude_deg + direction for 
 (used when targets_deg is empty), start_delay and interval (s of simulated time, counted
 from the first tick the generator sees), repeat, topic and joint_states_topic (`{eye}` is
 replaced by each eye's name), burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search,
-activation_dynamics (true: plan the neural drive for a node with activation_dynamics true).
+search_landings (landings the search may simulate; 0: the pulse aimed by the search's probe
+alone where it is long enough, four recti only), activation_dynamics (true: plan the neural drive for a node with activation_dynamics true).
 
 Ticks: with one eye, the node's /clock; with several, each eye's ~/joint_states stamps (only one
 node can publish /clock), so every eye gets its profile at its own simulation time.
@@ -45,7 +46,7 @@ import numpy as np
 
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -245,13 +246,18 @@ class SaccadeGenerator(Node):
         d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from the held "
                                                            "start); false: pulse_fraction x main-sequence duration",
                                               read_only=True))
+        d("search_landings", 6, ParameterDescriptor(
+            description="landings the search may simulate; 0: aim the pulse by the probe alone where the pulse it "
+                        "gives is at least 7 ms (about half the time steps; shorter ones are searched), four "
+                        "recti only", read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=20, step=1)]))
         d("activation_dynamics", False, ParameterDescriptor(
             description="true: plan the neural drive for an eye_dynamics with activation_dynamics true (the "
                         "search simulates the activation stage); false: plan the activations", read_only=True))
         p = {n: self.get_parameter(n).value for n in
              ("model", "parameter_set", "backend", "rom", "eye", "eyes", "mode", "axis", "targets_deg",
               "amplitude_deg", "direction", "start_delay", "interval", "repeat", "topic", "joint_states_topic",
-              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search", "activation_dynamics")}
+              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search", "search_landings", "activation_dynamics")}
         try:
             p["gaze_targets_deg"] = gaze_pairs(self.get_parameter("gaze_targets_deg").value)
         except ParameterUninitializedException:
@@ -282,7 +288,8 @@ class SaccadeGenerator(Node):
                                                    every_s=PROGRESS_EVERY_S))
             kind = ListingPlanner if uses_listing_planner(sim) else SaccadePlanner
             planner = kind(sim, burst_gain=p["burst_gain"], burst_scale_deg=p["burst_scale_deg"],
-                           pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"])
+                           pulse_fraction=p["pulse_fraction"], slide_tau=p["slide_tau"], search=p["search"],
+                           landings=p["search_landings"])
             self.eyes.append(Eye(name, sim, planner))
         for eye in self.eyes:
             eye.sequence = self._plan(eye)
@@ -350,8 +357,9 @@ class SaccadeGenerator(Node):
                 direction = "down" if shift > 0 else "up"
             what = f"planning {abs(shift):.1f} deg {direction} from {pos:+.1f} deg" + (
                 f" ({eye.name} eye)" if len(self.eyes) > 1 else "")
-            log.info(what + (f" (a search of at most {planner.max_trials} trial simulations of the saccade)"
-                             if p["search"] else ""))
+            search = (f" (a search of at most {planner.max_trials} trial simulations of the saccade)"
+                      if planner.max_trials else " (the pulse aimed by the search's probe run)")
+            log.info(what + (search if p["search"] else ""))
             # the planner counts its FE solves (static solves and time steps); how many a search
             # takes is not known beforehand, so the line gives the count and the time so far
             planner.progress = log_reporter(log.info, f"{what}: FE solves", None, every_s=PROGRESS_EVERY_S)

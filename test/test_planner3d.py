@@ -341,3 +341,11 @@ def test_the_generator_plans_the_drive_for_a_node_with_activation_dynamics(gener
     """activation_dynamics true: the planning simulation filters the commands as the node does."""
     assert generator6(model="coarse", targets_deg=[-10.0]).eyes[0].sim.activation_dynamics is None
     assert generator6(model="coarse", targets_deg=[-10.0], activation_dynamics=True).eyes[0].sim.activation_dynamics
+
+
+def test_the_six_muscle_planner_refuses_a_plan_without_landings():
+    """landings 0 (a pulse aimed by the probe alone) is the four-recti planner's: the 2-D search
+    needs a landing, and says so instead of planning nothing."""
+    from eye_orbit_core.simulation import Simulation
+    with pytest.raises(ValueError, match="landings 0"):
+        ListingPlanner(Simulation("coarse6", "calibrated", backend="rom"), landings=0)

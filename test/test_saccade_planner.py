@@ -218,3 +218,31 @@ def test_a_saccade_too_small_for_no_burst_gets_a_shallower_antagonist_pause(rom_
     sim.reset()
     stop, _ = _stop(sim, ActivationProfile.from_dict(d), 0)
     assert stop - 2.0 > planner.landing_tolerance_deg
+
+
+def test_landings_0_aims_the_pulse_by_the_probe_alone(rom_sim):
+    """landings=0 (a live generator's quick plan): the pulse end the probe aims at, with no
+    landing simulated: the full search's first trial, for fewer time steps; the eye, run from
+    rest, stops where that trial landed (0.64 deg past: within the main sequence's 1 deg, not the
+    search's tolerance; it drifts back to 0.02 deg by 350 ms). A pulse shorter than AIM_MIN_PULSE_S (5 deg: the burst
+    is too strong, the aimed pulse lands 1.6 deg past) is searched as usual, on the same probe."""
+    from eye_orbit_core.saccade import AIM_MIN_PULSE_S
+    sim = rom_sim
+    full = SaccadePlanner(sim).plan(10.0, "left", t0=0.005)
+    aimed = SaccadePlanner(sim, landings=0).plan(10.0, "left", t0=0.005)
+    s, f = aimed.info["search"], full.info["search"]
+    assert s["aimed_by_probe"] and s["trials"] == [] and s["converged"] is None, s
+    assert aimed.info["pulse_s"] >= AIM_MIN_PULSE_S and aimed.info["burst_fraction"] == 1.0
+    assert f["trials"][0][0] == pytest.approx(aimed.info["pulse_s"]), (f, s)
+    assert s["steps"] < f["steps"]
+    sim.reset()
+    stop, _ = _stop(sim, aimed, 0)
+    assert stop - 10.0 == pytest.approx(f["trials"][0][1], abs=0.05)
+    assert abs(stop - 10.0) <= 1.0, stop  # the main sequence's landing check, not the search's 0.25 deg
+    # 5 deg: the aimed pulse is too short to trust, and the plan is the full search's
+    small_full = SaccadePlanner(sim).plan(5.0, "right", t0=0.005)
+    small = SaccadePlanner(sim, landings=0).plan(5.0, "right", t0=0.005)
+    assert small.info["search"]["trials"] and "aimed_by_probe" not in small.info["search"]
+    assert small.to_dict()["segments"] == small_full.to_dict()["segments"]
+    with pytest.raises(ValueError, match="landings"):
+        SaccadePlanner(sim, landings=-1)
