@@ -272,7 +272,8 @@ class SaccadePlanner:
         self.search = search
         self.landing_tolerance_deg = 0.25
         # landing trials the search may simulate; 0: the pulse is aimed by the probe alone (its
-        # end whose coasting landing is on the target), no landing simulated, the burst not searched
+        # end whose coasting landing is on the target; no landing simulated, the burst kept) where
+        # that pulse is at least AIM_MIN_PULSE_S, and searched as usual where it is not
         self.max_trials = int(landings)
         if self.max_trials < 0:
             raise ValueError(f"landings must be >= 0, got {landings}")
