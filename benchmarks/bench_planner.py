@@ -78,9 +78,9 @@ def parse_saccades(text):
     return out
 
 
-def plan_once(sim, amplitude, direction, start, progress=None, landings=6):
+def plan_once(sim, amplitude, direction, start, progress=None, landings=None):
     from eye_orbit_core.saccade import SaccadePlanner
-    planner = SaccadePlanner(sim, progress=progress, landings=landings)
+    planner = SaccadePlanner(sim, progress=progress, **({} if landings is None else {"landings": landings}))
     t0 = time.process_time()
     prof = planner.plan(amplitude, direction, start_deg=start)
     return time.process_time() - t0, planner, prof
@@ -142,8 +142,8 @@ def main(argv=None):
     ap.add_argument("--shifts", type=parse_shifts, default=SHIFTS,
                     help="six-muscle models: [YAW:PITCH>]YAW:PITCH,... deg, +left/+down (default: the set above)")
     ap.add_argument("--fe", action="store_true", help="also plan the first saccade or shift on the FE (minutes)")
-    ap.add_argument("--landings", type=int, default=6, help="landings the 1-D search may simulate; 0: aimed by "
-                    "the probe alone where its pulse is long enough")
+    ap.add_argument("--landings", type=int, default=None, help="landings the 1-D search may simulate (default: "
+                    "the planner's); 0: aimed by the probe alone where its pulse is long enough")
     ap.add_argument("--check", action="store_true", help="run each plan from its start and print its gaze error "
                     "where the eye stops and at 350 ms")
     args = ap.parse_args(argv)

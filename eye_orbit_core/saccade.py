@@ -185,9 +185,9 @@ STOP_FRACTION = THRESHOLD  # the eye has stopped below this fraction of its peak
 # (the full search: 0.16-0.90, as the eye drifts after its landing; where the eye first stops
 # the aimed ones are up to 0.64 deg off, the searched ones 0.25), 5 deg ones (4-5 ms) 1.6 deg
 # past, the burst too strong for them; shorter pulses, and probes that never reach the target,
-# are searched with AIM_FALLBACK_LANDINGS
+# are searched with LANDINGS
 AIM_MIN_PULSE_S = 0.007
-AIM_FALLBACK_LANDINGS = 6
+LANDINGS = 6  # landing trials a search may simulate (the planner's default)
 
 
 class OutOfRange(ValueError):
@@ -267,7 +267,7 @@ class SaccadePlanner:
     """
 
     def __init__(self, sim, burst_gain=None, burst_scale_deg=BURST_SCALE_DEG, pulse_fraction=0.6,
-                 slide_tau=SLIDE_TAU, tolerance_deg=0.05, search=True, settle=0.080, progress=None, landings=6):
+                 slide_tau=SLIDE_TAU, tolerance_deg=0.05, search=True, settle=0.080, progress=None, landings=LANDINGS):
         self.sim = sim
         self.search = search
         self.landing_tolerance_deg = 0.25
@@ -566,7 +566,7 @@ class SaccadePlanner:
             # with landings 0, a short aimed pulse (whose coasting estimate misses the slide's push:
             # 5 deg saccades land 1.6 deg past it) or a probe that never reached the target is
             # searched as usual, on the same probe
-            budget = self.max_trials or AIM_FALLBACK_LANDINGS
+            budget = self.max_trials or LANDINGS
             if runs["passed"] or trial(hi) >= 0:
                 # bracket (lo, hi): e(lo) < 0 (a one-step pulse leaves the eye about where it
                 # was, not simulated), e(hi) > 0 (where the probe passed the target, the eye

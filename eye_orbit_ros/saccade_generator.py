@@ -27,7 +27,8 @@ replaces targets_deg and axis, for any model), or amplitude_deg + direction for 
 from the first tick the generator sees), repeat, topic and joint_states_topic (`{eye}` is
 replaced by each eye's name), burst_gain, burst_scale_deg, pulse_fraction, slide_tau, search,
 search_landings (landings the search may simulate; 0: the pulse aimed by the search's probe
-alone where it is long enough, four recti only), activation_dynamics (true: plan the neural drive for a node with activation_dynamics true).
+alone where it is long enough, four recti only), activation_dynamics (true: plan the neural
+drive for a node with activation_dynamics true).
 
 Ticks: with one eye, the node's /clock; with several, each eye's ~/joint_states stamps (only one
 node can publish /clock), so every eye gets its profile at its own simulation time.
@@ -58,8 +59,8 @@ from std_msgs.msg import Float64MultiArray
 
 from eye_orbit_core.planner3d import ListingPlanner
 from eye_orbit_core.progress import log_reporter
-from eye_orbit_core.saccade import (BURST_GAIN, BURST_SCALE_DEG, SLIDE_TAU, ActivationProfile, OutOfRange, PulseStep,
-                                    SaccadePlanner, agonist_antagonist, hold, paper_ramp)
+from eye_orbit_core.saccade import (BURST_GAIN, BURST_SCALE_DEG, LANDINGS, SLIDE_TAU, ActivationProfile, OutOfRange,
+                                    PulseStep, SaccadePlanner, agonist_antagonist, hold, paper_ramp)
 from eye_orbit_core.simulation import Simulation
 from eye_orbit_ros.eye_dynamics import REST_SOLVES_MAX
 from eye_orbit_ros.parameters import BY_NAME, defaults_for_eye
@@ -246,7 +247,7 @@ class SaccadeGenerator(Node):
         d("search", True, ParameterDescriptor(description="search the pulse duration on the model (from the held "
                                                            "start); false: pulse_fraction x main-sequence duration",
                                               read_only=True))
-        d("search_landings", 6, ParameterDescriptor(
+        d("search_landings", LANDINGS, ParameterDescriptor(
             description="landings the search may simulate; 0: aim the pulse by the probe alone where the pulse it "
                         "gives is at least 7 ms (about half the time steps; shorter ones are searched), four "
                         "recti only", read_only=True,
@@ -257,7 +258,8 @@ class SaccadeGenerator(Node):
         p = {n: self.get_parameter(n).value for n in
              ("model", "parameter_set", "backend", "rom", "eye", "eyes", "mode", "axis", "targets_deg",
               "amplitude_deg", "direction", "start_delay", "interval", "repeat", "topic", "joint_states_topic",
-              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search", "search_landings", "activation_dynamics")}
+              "burst_gain", "burst_scale_deg", "pulse_fraction", "slide_tau", "search", "search_landings",
+              "activation_dynamics")}
         try:
             p["gaze_targets_deg"] = gaze_pairs(self.get_parameter("gaze_targets_deg").value)
         except ParameterUninitializedException:

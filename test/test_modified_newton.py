@@ -41,7 +41,6 @@ def test_same_trajectory_fewer_factorizations():
     assert it_mod >= 40
 
 
-
 def count_tangents(pb):
     """Wraps pb.evaluate: returns {True: calls with the tangent, False: residual only}."""
     calls = {True: 0, False: 0}

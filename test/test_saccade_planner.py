@@ -224,8 +224,9 @@ def test_landings_0_aims_the_pulse_by_the_probe_alone(rom_sim):
     """landings=0 (a live generator's quick plan): the pulse end the probe aims at, with no
     landing simulated: the full search's first trial, for fewer time steps; the eye, run from
     rest, stops where that trial landed (0.64 deg past: within the main sequence's 1 deg, not the
-    search's tolerance; it drifts back to 0.02 deg by 350 ms). A pulse shorter than AIM_MIN_PULSE_S (5 deg: the burst
-    is too strong, the aimed pulse lands 1.6 deg past) is searched as usual, on the same probe."""
+    search's tolerance; it drifts back to 0.02 deg by 350 ms). A pulse shorter than
+    AIM_MIN_PULSE_S (5 deg: the burst is too strong, the aimed pulse lands 1.6 deg past) is
+    searched as usual, on the same probe."""
     from eye_orbit_core.saccade import AIM_MIN_PULSE_S
     sim = rom_sim
     full = SaccadePlanner(sim).plan(10.0, "left", t0=0.005)

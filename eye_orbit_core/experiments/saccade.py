@@ -63,6 +63,12 @@ def simulate(sim, profile, t_end, progress=None):
     return out
 
 
+def _movements(series):
+    """The movements of a series and the largest of them (None when there is none)."""
+    moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
+    return moves, (max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None)
+
+
 def _joined(first, more):
     """A series continued by `more`, whose first sample repeats the last of `first`."""
     out = {}
@@ -121,16 +127,14 @@ def run(sim, amplitude_deg=14.0, direction=None, progress=None, planner=None, pr
     sim.reset()
     t_end = prof.end + SETTLE if until is None else min(prof.end + SETTLE, float(until))
     series = simulate(sim, prof, t_end, progress)
-    moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
-    main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
+    moves, main = _movements(series)
     hold_end = main["offset_s"] + movements.DRIFT_WINDOW_S if main else 0.0
     planned = prof.info.get("kind") == "pulse_step"
     if planned and until is None and series["stopped"] is None and hold_end > series["t"][-1] + 0.5 * sim.dt:
         # a planned saccade whose profile settles before its drift window ends (a small one):
         # the hold is run to the window's end (the paper's ramp is measured over what it runs)
         series = _joined(series, simulate(sim, prof, hold_end))
-        moves = movements.detect(series["t"], series["line_of_sight"], forces=series["tension"])
-        main = max(moves, key=lambda mv: mv["amplitude_deg"]) if moves else None
+        moves, main = _movements(series)
     final = np.degrees(series["fick"][-1])
     yaw = np.degrees(series["fick"][:, 0]) if direction in ("left", "right") else np.degrees(series["fick"][:, 1])
     sgn = 1.0 if direction in ("left", "down") else -1.0
