@@ -246,9 +246,20 @@ class StaticSolver:
 class GeneralizedAlpha:
     """Implicit dynamics M v' + C v + f_int(q) = f_ext(t), second order, tunable dissipation."""
 
-    def __init__(self, problem, rho_inf=0.8, settings=None, max_cuts=4):
+    # Newton's first guess of a step's mean velocity dq = log(q_n^-1 q_n+1) / h: "velocity"
+    # (dq = v_n) or "acceleration" (constant pseudo-acceleration, the textbook predictor). The
+    # pseudo-acceleration of the stiff tissue modes rings from step to step (rho_inf < 1 damps
+    # it only slowly), so extrapolating with it starts Newton farther off: on the coarse eye's
+    # bursts the FE takes 2.6x and the reduced model 1.5x the CPU of the velocity predictor, with
+    # line-search cuts (docs/benchmarks.md, 2026-12-25, benchmarks/bench_predictor.py).
+    PREDICTORS = ("velocity", "acceleration")
+
+    def __init__(self, problem, rho_inf=0.8, settings=None, max_cuts=4, predictor="velocity"):
         if not 0.0 <= rho_inf <= 1.0:
             raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf}")
+        if predictor not in self.PREDICTORS:
+            raise ValueError(f"predictor must be one of {self.PREDICTORS}, got {predictor!r}")
+        self.predictor = predictor
         self.problem = problem.finalize()
         self.settings = settings or NewtonSettings()
         self.solver = SymmetricSolver(self.settings.shift_indefinite)
@@ -283,7 +294,8 @@ class GeneralizedAlpha:
         am, af, g, b = self.alpha_m, self.alpha_f, self.gamma, self.beta
         vn, an, vdn = base.v, base.a, base.vdot
         a_pred = (vdn - am * an) / (1 - am)
-        dq0 = vn + h * (0.5 - b) * an + h * b * a_pred
+        by_acceleration = vn + h * (0.5 - b) * an + h * b * a_pred
+        guesses = (vn.copy(), by_acceleration) if self.predictor == "velocity" else (by_acceleration, vn.copy())
         coeffs = ((1 - am) / ((1 - af) * b * h * h), g / (b * h))
         t1 = base.t + h
 
@@ -309,11 +321,14 @@ class GeneralizedAlpha:
             seed._dq = dq
             return newton(self.problem, build(seed, None), evaluate, build, self.solver, settings,
                           tag=("dynamic", h))
-        # rescues before the step is cut. The predictor (constant pseudo-acceleration) can carry
-        # a fast-moving eye into an inverted or nearly inverted element (a non-finite or huge
-        # residual): start from the last positions (dq = 0) instead. A kept tangent can converge
-        # too slowly for the iteration limit: then a fresh one every iteration, from either start.
-        starts = (dq0, np.zeros_like(dq0))
+        # rescues before the step is cut. A predictor can carry a fast-moving eye into an inverted
+        # or nearly inverted element (a non-finite or huge residual): start from the other
+        # predictor, then from the last positions (dq = 0). A kept tangent can converge too slowly
+        # for the iteration limit: then a fresh one every iteration, from each start.
+        starts = []
+        for dq in guesses + (np.zeros_like(vn),):
+            if not any(np.array_equal(dq, other) for other in starts):  # at rest all three are 0
+                starts.append(dq)
         attempts = [(dq, self.settings) for dq in starts]
         if self.settings.reuse_tangent:
             attempts += [(dq, replace(self.settings, reuse_tangent=False)) for dq in starts]
