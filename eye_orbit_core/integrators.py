@@ -247,11 +247,12 @@ class GeneralizedAlpha:
     """Implicit dynamics M v' + C v + f_int(q) = f_ext(t), second order, tunable dissipation."""
 
     # Newton's first guess of a step's mean velocity dq = log(q_n^-1 q_n+1) / h: "velocity"
-    # (dq = v_n) or "acceleration" (constant pseudo-acceleration, the textbook predictor). The
-    # pseudo-acceleration of the stiff tissue modes rings from step to step (rho_inf < 1 damps
-    # it only slowly), so extrapolating with it starts Newton farther off: on the coarse eye's
-    # bursts the FE takes 2.6x and the reduced model 1.5x the CPU of the velocity predictor, with
-    # line-search cuts (docs/benchmarks.md, 2026-12-25, benchmarks/bench_predictor.py).
+    # (dq = v_n) or "acceleration" (constant pseudo-acceleration, the textbook predictor). On
+    # the FE eye the pseudo-acceleration of the stiff tissue modes rings from step to step
+    # (rho_inf < 1 damps it only slowly), so extrapolating with it starts Newton farther off: a
+    # burst or a planned saccade needs 1.7-1.8x the residual evaluations and line-search cuts,
+    # 2.6x the CPU (docs/core.md, "Dynamics"; benchmarks/bench_predictor.py). The reduced model's
+    # smooth modes do not ring: its integrator keeps the acceleration (reduced/integrator.py).
     PREDICTORS = ("velocity", "acceleration")
 
     def __init__(self, problem, rho_inf=0.8, settings=None, max_cuts=4, predictor="velocity"):

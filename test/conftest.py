@@ -199,6 +199,7 @@ SLOW_TESTS = {
     "test_experiment_report.py::test_experiment_json_is_deterministic": "the forced-duction experiment, twice",
     "test_newton_dynamics.py::test_energy_conserved_with_rho_inf_1_and_drift_is_h2": "150 steps of a nonlinear beam, ~28 s CPU",
     "test_modified_newton.py::test_same_trajectory_fewer_factorizations": "two plate runs, ~17 s CPU",
+    "test_predictor.py::test_a_burst_of_the_fe_eye_starts_closer_from_the_velocity": "36 FE steps of a burst, ~50 s CPU",
     "test_uniaxial_fe.py::test_single_tet_reproduces_uniaxial_law": "200 load steps at kappa 1e7 per case",
     "test_uniaxial_fe.py::test_single_tet_compressibility_error_scales_with_one_over_kappa": "two penalty solves",
     "test_activation_player.py::test_player_wall_clock_publishes_rows_in_order": "the installed executable",

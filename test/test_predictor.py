@@ -1,5 +1,6 @@
 """Generalized-alpha's predictor (Newton's first guess of a step): the solution does not depend
-on it, and the constant-velocity guess starts a burst closer than the pseudo-acceleration one."""
+on it, and on the FE eye the constant-velocity guess starts a burst closer than the
+pseudo-acceleration one."""
 import numpy as np
 import pytest
 
@@ -40,35 +41,44 @@ def test_the_trajectory_does_not_depend_on_the_predictor():
     np.testing.assert_allclose(runs["velocity"], runs["acceleration"], rtol=0, atol=1e-9)
 
 
-def test_a_burst_of_the_reduced_eye_starts_closer_from_the_velocity():
-    """A 20 ms full LR burst and a hold on the coarse reduced model: the pseudo-acceleration of
-    its stiff tissue modes rings from step to step, so extrapolating with it starts Newton
-    farther off (more line-search cuts and residual evaluations) than the velocity alone. The
-    gaze is the same to the tolerance's footprint."""
+def test_a_burst_of_the_fe_eye_starts_closer_from_the_velocity(warm_rest_cache):
+    """Eighteen 1 ms steps of a full LR burst on the coarse FE eye: from about the tenth step on,
+    the pseudo-acceleration of its stiff tissue modes rings from step to step, so extrapolating
+    with it starts Newton farther off (more line-search cuts and residual evaluations) than the
+    velocity alone. The gaze is the same to the FE's tolerance."""
+    warm_rest_cache()
+    sim = Simulation("coarse", backend="fe", dt=1e-3)
+    assert sim.integrator.predictor == "velocity"  # the FE's default
+    evaluations = [0]
+    evaluate = sim.problem.evaluate
+
+    def counted(*args, **kwargs):
+        evaluations[0] += 1
+        return evaluate(*args, **kwargs)
+
+    sim.problem.evaluate = counted
     figures, gaze = {}, {}
     for predictor in GeneralizedAlpha.PREDICTORS:
-        sim = Simulation("coarse", backend="rom", dt=1e-3)
+        sim.reset()  # a fresh integrator, no kept factorization
         sim.integrator.predictor = predictor
-        evaluations = [0]
-        evaluate = sim.problem.evaluate
-
-        def counted(*args, **kwargs):
-            evaluations[0] += 1
-            return evaluate(*args, **kwargs)
-
-        sim.problem.evaluate = counted
-        rest, cuts = dict(sim.rest_activations), 0
-        for k in range(30):
-            sim.set_activations(dict(rest, MR=0.0, LR=1.0) if k < 20 else dict(rest, MR=0.02, LR=0.3))
+        evaluations[0] = cuts = 0
+        for _ in range(18):
+            sim.set_activations(dict(sim.rest_activations, MR=0.0, LR=1.0))
             sim.step()
             cuts += sum(stats.line_search_cuts for _, stats in sim.integrator.last_stats)
         figures[predictor] = (evaluations[0], cuts)
         gaze[predictor] = np.degrees(sim.outputs()["fick"][:2])
     print("evaluations, line-search cuts:", figures)
-    assert abs(gaze["velocity"][0]) > 5.0  # the burst moved the eye
-    np.testing.assert_allclose(gaze["velocity"], gaze["acceleration"], rtol=0, atol=1e-3)
-    assert figures["velocity"][0] < 0.9 * figures["acceleration"][0], figures
+    assert abs(gaze["velocity"][0]) > 2.0  # the burst moved the eye
+    np.testing.assert_allclose(gaze["velocity"], gaze["acceleration"], rtol=0, atol=1e-6)
+    assert figures["velocity"][0] < 0.8 * figures["acceleration"][0], figures
     assert figures["velocity"][1] < figures["acceleration"][1], figures
+
+
+def test_the_reduced_model_keeps_the_pseudo_acceleration_predictor():
+    """Its smooth modes do not ring; on planned saccades it starts a little closer than the
+    velocity (docs/core.md, "Dynamics")."""
+    assert Simulation("coarse", backend="rom", dt=1e-3).integrator.predictor == "acceleration"
 
 
 def test_a_failed_start_is_retried_from_the_other_predictor(monkeypatch):

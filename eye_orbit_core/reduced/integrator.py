@@ -102,10 +102,16 @@ class SecantSolver(DenseSymmetricSolver):
 
 class ReducedGeneralizedAlpha(GeneralizedAlpha):
     """GeneralizedAlpha stepping a ReducedProblem: advance(state, h) -> new ReducedState,
-    last_stats = [(h, NewtonStats)] of the (sub)steps, as the FE's."""
+    last_stats = [(h, NewtonStats)] of the (sub)steps, as the FE's.
 
-    def __init__(self, reduced_problem, rho_inf=0.8, settings=None, max_cuts=4):
-        super().__init__(reduced_problem, rho_inf, settings, max_cuts)
+    Its predictor stays the constant pseudo-acceleration: the basis holds only smooth modes, and
+    on planned saccades (pulse, slide, step and hold) it starts Newton a little closer than the
+    constant velocity, which the FE eye prefers by far (2-10 % fewer residual evaluations on
+    5-20 deg plans; with bursts jumping to full activation it is the other way round, 20 %;
+    benchmarks/bench_predictor.py)."""
+
+    def __init__(self, reduced_problem, rho_inf=0.8, settings=None, max_cuts=4, predictor="acceleration"):
+        super().__init__(reduced_problem, rho_inf, settings, max_cuts, predictor)
         self.solver = SecantSolver(self.settings.shift_indefinite)
 
     def _step(self, base, h):
