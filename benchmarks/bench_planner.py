@@ -160,18 +160,18 @@ def main(argv=None):
         six = "SO" in sim.muscles  # the obliques: the ListingPlanner and (yaw, pitch) shifts
         if six:
             shift_once(sim, (0.0, 0.0), (10.0, 0.0))  # loads the compiled kernels
-            cases = [(f"({t[0]:g}, {t[1]:g}) from ({s[0]:g}, {s[1]:g})", shift_once, (sim, s, t))
+            cases = [(f"({t[0]:g}, {t[1]:g}) from ({s[0]:g}, {s[1]:g})", shift_once, (sim, s, t), {})
                      for s, t in args.shifts]
         else:
             plan_once(sim, 10.0, "right", 0.0)  # loads the compiled kernels
-            cases = [(f"{a:g} {d} from {s:g}", plan_once, (sim, a, d, s, None, args.landings))
+            cases = [(f"{a:g} {d} from {s:g}", plan_once, (sim, a, d, s), {"landings": args.landings})
                      for a, d, s in args.saccades]
         print(f"reduced model {args.model}: set-up and a first plan {time.process_time() - t0:.1f} s CPU")
         print(f"  {'saccade (deg, from)':<22} {'CPU':>8}")
         total = []
-        for label, plan, plan_args in cases:
+        for label, plan, plan_args, options in cases:
             try:
-                runs = [plan(*plan_args) for _ in range(args.repeats)]
+                runs = [plan(*plan_args, **options) for _ in range(args.repeats)]
             except ValueError as exc:  # saccade.OutOfRange: a target the model cannot hold
                 print(f"  {label}: not planned: {exc}", flush=True)
                 continue
@@ -183,7 +183,7 @@ def main(argv=None):
         print(f"  sum of the least CPU per plan: {sum(total):.2f} s over {len(total)} plans; "
               f"{sum(c < 1.0 for c in total)} of them under 1 s")
         if args.fe:
-            label, plan, plan_args = cases[0]
+            label, plan, plan_args, options = cases[0]
             print(f"  FE model {args.model}: building it and planning {label} (minutes)", flush=True)
             fe = Simulation(args.model)
             wall = [time.monotonic()]
@@ -193,7 +193,7 @@ def main(argv=None):
                     wall[0] = time.monotonic()
                     print(f"    FE plan: {k} solves (statics and time steps) so far", flush=True)
 
-            row(f"FE: {label}", *plan(fe, *plan_args[1:], progress=progress))
+            row(f"FE: {label}", *plan(fe, *plan_args[1:], progress=progress, **options))
 
 
 if __name__ == "__main__":
