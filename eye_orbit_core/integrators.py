@@ -250,8 +250,8 @@ class GeneralizedAlpha:
     # (dq = v_n) or "acceleration" (constant pseudo-acceleration, the textbook predictor). On
     # the FE eye the pseudo-acceleration of the stiff tissue modes rings from step to step
     # (rho_inf < 1 damps it only slowly), so extrapolating with it starts Newton farther off: a
-    # burst or a planned saccade needs 1.7-1.8x the residual evaluations and line-search cuts,
-    # 2.6x the CPU (docs/core.md, "Dynamics"; benchmarks/bench_predictor.py). The reduced model's
+    # burst or a planned saccade needs 1.7-1.8x the residual evaluations, 2.5-3x the CPU
+    # (docs/core.md, "Dynamics"; benchmarks/bench_predictor.py). The reduced model's
     # smooth modes do not ring: its integrator keeps the acceleration (reduced/integrator.py).
     PREDICTORS = ("velocity", "acceleration")
 

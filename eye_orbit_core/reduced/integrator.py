@@ -105,10 +105,10 @@ class ReducedGeneralizedAlpha(GeneralizedAlpha):
     last_stats = [(h, NewtonStats)] of the (sub)steps, as the FE's.
 
     Its predictor stays the constant pseudo-acceleration: the basis holds only smooth modes, and
-    on planned saccades (pulse, slide, step and hold) it starts Newton a little closer than the
-    constant velocity, which the FE eye prefers by far (2-10 % fewer residual evaluations on
-    5-20 deg plans; with bursts jumping to full activation it is the other way round, 20 %;
-    benchmarks/bench_predictor.py)."""
+    on planned saccades (pulse, slide, step and hold) it starts Newton about as close as the
+    constant velocity, which the FE eye prefers by far (the planner's 13 plans: 5 % fewer
+    residual evaluations; a planned 10 deg saccade and its hold: 3 % fewer; bursts jumping to
+    full activation: 20 % more; benchmarks/bench_predictor.py), and its trajectories stay."""
 
     def __init__(self, reduced_problem, rho_inf=0.8, settings=None, max_cuts=4, predictor="acceleration"):
         super().__init__(reduced_problem, rho_inf, settings, max_cuts, predictor)
