@@ -290,6 +290,9 @@ class SaccadePlanner:
         self._steps = {}
         self._held = {}  # the steps' static equilibria (None: rest), where a search starts from
         self._last_static = None  # (activations, state) of the last static solve
+        # every static gaze the step searches found, per axis and side: {(horizontal, sign): [(k, gaze
+        # rad)]}, where the next search on that side starts its secant (the rest, (0, 0), is implied)
+        self._step_gains = {}
         self._solver = None  # _static_solver()
         self.static_solves = 0
         self.solves = 0  # static solves and time steps: what progress(k) counts
@@ -365,12 +368,22 @@ class SaccadePlanner:
             self._held[key] = None  # rest
             return dict(self.sim.rest_activations)
         kmax = 1.0 - self.sim.rest_activations[ag]
-        ks, gs = [0.0], [0.0]  # k -> gaze component (rest is primary)
-        k = min(0.1, kmax)
+        # k -> gaze component: the secant starts from the two equilibria found on this side that
+        # are nearest the target (rest, primary, is one), the last the nearest; with none but
+        # rest its first trial is k = 0.1 (an eccentric saccade's second search, or a generator's
+        # next plan, then needs two or three solves instead of four or five)
+        found = self._step_gains.setdefault((horizontal, sign), [])
+        (k0, g0), (k1, g1) = sorted([(0.0, 0.0), (0.0, 0.0)] + found, key=lambda p: -abs(p[1] - target))[-2:]
+        k = k1 + (target - g1) * (k1 - k0) / (g1 - g0) if (g1 - g0) * (k1 - k0) * sign > 0 else np.nan
+        if np.isfinite(k) and abs(np.clip(k, 1e-4, kmax) - k1) > 1e-9:
+            ks, gs, k = [k0, k1], [g0, g1], float(np.clip(k, 1e-4, kmax))
+        else:  # nothing found on this side yet (or no usable secant): from rest
+            ks, gs, k = [0.0], [0.0], min(0.1, kmax)
         for _ in range(12):
             g = self._static_gaze(self._reciprocal(ag, ant, k))[axis]
             ks.append(k)
             gs.append(g)
+            found.append((k, g))
             if abs(g - target) <= self.tolerance:
                 break
             # secant on the last two points (the gain falls as the agonist shortens)

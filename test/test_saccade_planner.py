@@ -247,3 +247,28 @@ def test_landings_0_aims_the_pulse_by_the_probe_alone(rom_sim):
     assert small.to_dict()["segments"] == small_full.to_dict()["segments"]
     with pytest.raises(ValueError, match="landings"):
         SaccadePlanner(sim, landings=-1)
+
+
+def test_a_step_search_starts_from_the_equilibria_found_on_its_side(rom_sim):
+    """The step's secant starts from the two static equilibria nearest the target that the
+    planner has found on that side (rest among them): after the 10 deg step, the 20 deg one
+    needs fewer static solves than a fresh planner's, and holds the same gaze to the search's
+    tolerance (0.05 deg)."""
+    warm = SaccadePlanner(rom_sim, search=False)
+    warm.step_activations(10.0, "left")
+    before = warm.static_solves
+    step_warm = warm.step_activations(20.0, "left")
+    solves_warm = warm.static_solves - before
+    fresh = SaccadePlanner(rom_sim, search=False)
+    step_fresh = fresh.step_activations(20.0, "left")
+    print(f"20 deg step: {solves_warm} static solves after the 10 deg one, {fresh.static_solves} fresh")
+    assert solves_warm < fresh.static_solves
+    for planner, step in ((warm, step_warm), (fresh, step_fresh)):
+        yaw = np.degrees(rom_sim.model.gaze(planner.static_state(step))["fick_rad"][0])
+        assert yaw == pytest.approx(20.0, abs=0.06)
+    # the other side and the other axis are searched from rest as before
+    before = warm.static_solves
+    warm.step_activations(-10.0, "right")
+    other = SaccadePlanner(rom_sim, search=False)
+    other.step_activations(-10.0, "right")
+    assert warm.static_solves - before == other.static_solves
