@@ -15,8 +15,12 @@ is long enough (SaccadePlanner(landings=0), a live generator's quick plan; short
 searched as usual); with `--check` each plan is run from its start and the gaze error printed
 where the eye first stops and 350 ms after the saccade's start.
 
+With `--sequence G0,G1,...` one planner plans the horizontal saccades between consecutive gazes
+in turn, as a live generator does: its static steps and held starts carry over from plan to plan.
+
 Run: .venv/bin/python benchmarks/bench_planner.py [--repeats 2] [--fe] [--saccades 10:right,5:left:0]
      [--landings 0] [--check]
+     .venv/bin/python benchmarks/bench_planner.py --sequence 0,10,0,-10,0,15,-5,20,0,-20,5 [--landings 0]
      .venv/bin/python benchmarks/bench_planner.py --model coarse6 [--shifts 10:0,14:14,0:0>0:-15]
 """
 import argparse
@@ -115,6 +119,30 @@ def check(sim, planner, prof, amplitude, direction, start):
     return f"run: {g[stop]:+.2f} deg where it stops ({stop + 1} ms), {g[-1]:+.2f} deg at 350 ms"
 
 
+def parse_gazes(text):
+    """G0,G1,... (horizontal gaze deg, +left) -> [floats], at least two, consecutive ones different."""
+    try:
+        gazes = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of gaze angles (deg)") from None
+    if len(gazes) < 2 or any(a == b for a, b in zip(gazes, gazes[1:])):
+        raise argparse.ArgumentTypeError(f"{text!r}: at least two gazes, each different from the one before")
+    return gazes
+
+
+def plan_sequence(sim, gazes, landings=None):
+    """One planner plans the saccades between consecutive horizontal gazes, as a live generator
+    does (its static steps and held starts are kept from plan to plan): [(label, CPU s, statics)]."""
+    from eye_orbit_core.saccade import SaccadePlanner
+    planner = SaccadePlanner(sim, **({} if landings is None else {"landings": landings}))
+    out = []
+    for a, b in zip(gazes, gazes[1:]):
+        n, t0 = planner.static_solves, time.process_time()
+        planner.plan(abs(b - a), "left" if b > a else "right", start_deg=a)
+        out.append((f"{a:g} -> {b:g}", time.process_time() - t0, planner.static_solves - n))
+    return out
+
+
 def row(label, cpu, planner, prof):
     s = prof.info["search"]
     landed = s.get("landing_error_deg")
@@ -146,6 +174,9 @@ def main(argv=None):
                     "the planner's); 0: aimed by the probe alone where its pulse is long enough")
     ap.add_argument("--check", action="store_true", help="run each plan from its start and print its gaze error "
                     "where the eye stops and at 350 ms")
+    ap.add_argument("--sequence", type=parse_gazes, default=None,
+                    help="G0,G1,... horizontal gazes (deg, +left): one planner plans the saccades between "
+                    "them in turn, as a live generator does (instead of the --saccades set)")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -167,6 +198,15 @@ def main(argv=None):
             cases = [(f"{a:g} {d} from {s:g}", plan_once, (sim, a, d, s), {"landings": args.landings})
                      for a, d, s in args.saccades]
         print(f"reduced model {args.model}: set-up and a first plan {time.process_time() - t0:.1f} s CPU")
+        if args.sequence and not six:
+            runs = [plan_sequence(sim, args.sequence, args.landings) for _ in range(args.repeats)]
+            best = min(runs, key=lambda r: sum(c for _, c, _ in r))
+            print(f"  one planner through {args.sequence} (deg, +left), the run of least CPU of {args.repeats}:")
+            for label, cpu, statics in best:
+                print(f"  {label:<22} {cpu:6.2f} s  {statics:2d} statics", flush=True)
+            print(f"  sum {sum(c for _, c, _ in best):.2f} s, {sum(n for _, _, n in best)} static solves over "
+                  f"{len(best)} plans; {sum(c < 1.0 for _, c, _ in best)} of them under 1 s")
+            return
         print(f"  {'saccade (deg, from)':<22} {'CPU':>8}")
         total = []
         for label, plan, plan_args, options in cases:
