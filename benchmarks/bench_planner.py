@@ -2,8 +2,9 @@
 
 For each saccade of a set (4 directions, 2-20 deg, from rest and from held positions, and one
 30 deg that the recti cannot land), a fresh SaccadePlanner on one Simulation(backend="rom")
-plans it `--repeats` times; printed: the least CPU time (time.process_time; numba and BLAS one
-thread), static solves, time steps of the search, landing trials (pulse ms: landing error deg,
+plans it `--repeats` times; printed: the least CPU time (time.process_time; BLAS and OpenMP one
+thread; numba keeps the machine's threads, which only the FE's parallel assembly uses: the
+reduced kernels are serial), static solves, time steps of the search, landing trials (pulse ms: landing error deg,
 in the order tried), burst trials, and where the search lands. The FE model plans one saccade
 side by side (`--fe`, minutes), as the reference whose cost the reduced model replaces.
 A six-muscle model (`--model coarse6`) is planned by the ListingPlanner, gaze shifts in (yaw,
