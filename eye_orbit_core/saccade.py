@@ -373,6 +373,7 @@ class SaccadePlanner:
         # rest its first trial is k = 0.1 (an eccentric saccade's second search, or a generator's
         # next plan, then needs two or three solves instead of four or five)
         found = self._step_gains.setdefault((horizontal, sign), [])
+        # rest listed twice: two points even before any is found (their secant is then refused)
         (k0, g0), (k1, g1) = sorted([(0.0, 0.0), (0.0, 0.0)] + found, key=lambda p: -abs(p[1] - target))[-2:]
         k = k1 + (target - g1) * (k1 - k0) / (g1 - g0) if (g1 - g0) * (k1 - k0) * sign > 0 else np.nan
         if np.isfinite(k) and abs(np.clip(k, 1e-4, kmax) - k1) > 1e-9:

@@ -37,7 +37,7 @@ def test_the_trajectory_does_not_depend_on_the_predictor():
             s = ga.advance(s, 2.5e-4)
             us.append(s.u.copy())
         runs[predictor] = np.array(us)
-    assert np.abs(runs["velocity"]).max() > 1e-3  # it moved: 40 % of the block's size
+    assert np.abs(runs["velocity"]).max() > 1e-3  # it moved: more than a tenth of the block's size
     np.testing.assert_allclose(runs["velocity"], runs["acceleration"], rtol=0, atol=1e-9)
 
 
@@ -76,8 +76,9 @@ def test_a_burst_of_the_fe_eye_starts_closer_from_the_velocity(warm_rest_cache):
 
 
 def test_the_reduced_model_keeps_the_pseudo_acceleration_predictor():
-    """Its smooth modes do not ring; on planned saccades it starts a little closer than the
-    velocity (docs/core.md, "Dynamics")."""
+    """Its smooth modes do not ring; on planned saccades it starts about as close as the
+    velocity, and the reduced trajectories (and the bags recorded with them) stay as they were
+    (docs/core.md, "Dynamics")."""
     assert Simulation("coarse", backend="rom", dt=1e-3).integrator.predictor == "acceleration"
 
 
