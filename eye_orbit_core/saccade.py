@@ -588,7 +588,7 @@ class SaccadePlanner:
                 # whose coasting landing is on the target, the second a Newton step with the
                 # coasting landing's slope there, then the secant through the two landings
                 # nearest the target (the landing is close to linear in the pulse length)
-                n = _coast_end(coasting, lo, hi) if hi - lo > 1 else hi
+                n = aimed if aimed is not None else _coast_end(coasting, lo, hi) if hi - lo > 1 else hi
                 while len(trials) < budget:
                     e = trial(n)
                     if abs(e) <= tol:

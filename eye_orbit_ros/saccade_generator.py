@@ -59,8 +59,9 @@ from std_msgs.msg import Float64MultiArray
 
 from eye_orbit_core.planner3d import ListingPlanner
 from eye_orbit_core.progress import log_reporter
-from eye_orbit_core.saccade import (BURST_GAIN, BURST_SCALE_DEG, LANDINGS, SLIDE_TAU, ActivationProfile, OutOfRange,
-                                    PulseStep, SaccadePlanner, agonist_antagonist, hold, paper_ramp)
+from eye_orbit_core.saccade import (AIM_MIN_PULSE_S, BURST_GAIN, BURST_SCALE_DEG, LANDINGS, SLIDE_TAU,
+                                    ActivationProfile, OutOfRange, PulseStep, SaccadePlanner, agonist_antagonist,
+                                    hold, paper_ramp)
 from eye_orbit_core.simulation import Simulation
 from eye_orbit_ros.eye_dynamics import REST_SOLVES_MAX
 from eye_orbit_ros.parameters import BY_NAME, defaults_for_eye
@@ -249,8 +250,8 @@ class SaccadeGenerator(Node):
                                               read_only=True))
         d("search_landings", LANDINGS, ParameterDescriptor(
             description="landings the search may simulate; 0: aim the pulse by the probe alone where the pulse it "
-                        "gives is at least 7 ms (about half the time steps; shorter ones are searched), four "
-                        "recti only", read_only=True,
+                        f"gives is at least {AIM_MIN_PULSE_S * 1e3:g} ms (about half the time steps; shorter ones "
+                        "are searched), four recti only", read_only=True,
             integer_range=[IntegerRange(from_value=0, to_value=20, step=1)]))
         d("activation_dynamics", False, ParameterDescriptor(
             description="true: plan the neural drive for an eye_dynamics with activation_dynamics true (the "
